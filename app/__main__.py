@@ -1,0 +1,92 @@
+"""``python -m app <command>``: serve (default), eval, table, train, export, drive, bench."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+COMMANDS = ("serve", "eval", "table", "train", "export", "drive", "bench")
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _serve(argv: list[str]) -> int:
+    from app.ui.server import main as serve_main
+
+    return serve_main(argv)
+
+
+def _bench(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="python -m app bench", description="benchmarks")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--seconds", type=float, default=4.0)
+    p.add_argument("--ui", action="store_true", help="benchmark the web app with clients")
+    p.add_argument("--clients", type=int, default=4)
+    p.add_argument("--train", action="store_true", help="benchmark the training env")
+    args = p.parse_args(argv)
+    if args.seconds <= 0 or args.clients < 1:
+        raise CliError("--seconds and --clients must be positive")
+    if args.ui:
+        from app.ui.bench import ui_bench
+
+        result = ui_bench(clients=args.clients, seconds=max(args.seconds, 30.0))
+    elif args.train:
+        from app.rl.bench import train_bench
+
+        result = train_bench(seconds=args.seconds)
+    else:
+        from app.bench import physics_bench
+
+        result = physics_bench(seconds=args.seconds)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def _lazy(module: str, func: str = "main"):
+    def run(argv: list[str]) -> int:
+        mod = __import__(module, fromlist=[func])
+        return getattr(mod, func)(argv)
+
+    return run
+
+
+HANDLERS = {
+    "serve": _serve,
+    "eval": _lazy("app.evaluate", "eval_main"),
+    "table": _lazy("app.evaluate", "table_main"),
+    "train": _lazy("app.rl.train", "main"),
+    "export": _lazy("app.session.export", "main"),
+    "drive": _lazy("app.ros.drive", "main"),
+    "bench": _bench,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-h", "--help"):
+        print(__doc__.strip())
+        print("commands: " + ", ".join(COMMANDS) + "; `python -m app <command> --help`")
+        return 0
+    command = argv.pop(0) if argv and argv[0] in COMMANDS else "serve"
+    try:
+        return HANDLERS[command](argv) or 0
+    except (CliError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        print(f"error: `{command}` needs the module {exc.name!r}, which is not installed",
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""SE(2) for the planar poses of the robots and the payload.
+
+A pose is ``(x, y, yaw)`` and a twist is ``(vx, vy, wz)``; every function takes arrays of
+shape ``(..., 3)`` so the same code serves one world and a batch of training worlds.
+
+The paper's action gives the follower's twist *relative to the ego, in the ego frame*
+(eq. 3). Its eq. 4 maps a body twist of the follower F to that twist: ``V_e = Ad(T_EF) V_f``,
+so the follower's body command is ``V_f = Ad(T_EF)^-1 V_e = Ad(T_FE) V_e``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+TAU = 2.0 * np.pi
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % TAU - np.pi
+
+
+def compose(a, b) -> np.ndarray:
+    """``a * b``: the pose ``b`` (given in frame ``a``) expressed in the world."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def inverse(a) -> np.ndarray:
+    a = np.asarray(a, float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = -(c * a[..., 0] + s * a[..., 1])
+    y = s * a[..., 0] - c * a[..., 1]
+    return np.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
+
+
+def relative(a, b) -> np.ndarray:
+    """Pose of ``b`` in the frame of ``a`` (the paper's eq. 2: ``T_ab = T_a^-1 T_b``)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])],
+                    axis=-1)
+
+
+def adjoint(a) -> np.ndarray:
+    """The 3x3 adjoint of SE(2) pose(s): maps twists in frame b to frame a."""
+    a = np.asarray(a, float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    out = np.zeros(a.shape[:-1] + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = c, -s, a[..., 1]
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = s, c, -a[..., 0]
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def transform_twist(a, twist) -> np.ndarray:
+    """``Ad(a) @ twist`` without building the matrix."""
+    a, t = np.asarray(a, float), np.asarray(twist, float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    vx = c * t[..., 0] - s * t[..., 1] + a[..., 1] * t[..., 2]
+    vy = s * t[..., 0] + c * t[..., 1] - a[..., 0] * t[..., 2]
+    return np.stack([vx, vy, t[..., 2]], axis=-1)
+
+
+def follower_body_twist(ego_to_follower, relative_twist) -> np.ndarray:
+    """The follower's body twist from its twist relative to the ego (paper eq. 4)."""
+    return transform_twist(inverse(ego_to_follower), relative_twist)
+
+
+def relative_twist(ego_to_follower, body_twist) -> np.ndarray:
+    """Inverse of :func:`follower_body_twist`: the relative twist that gives this body twist."""
+    return transform_twist(ego_to_follower, body_twist)
+
+
+def integrate_body_twist(pose, twist, dt: float) -> np.ndarray:
+    """Move ``pose`` by a constant body ``twist`` for ``dt`` (exact SE(2) exponential)."""
+    pose, t = np.asarray(pose, float), np.asarray(twist, float)
+    w = t[..., 2] * dt
+    small = np.abs(w) < 1e-9
+    ws = np.where(small, 1.0, w)
+    a = np.where(small, 1.0 - w * w / 6, np.sin(ws) / ws)
+    b = np.where(small, w / 2, (1.0 - np.cos(ws)) / ws)
+    dx = (a * t[..., 0] - b * t[..., 1]) * dt
+    dy = (b * t[..., 0] + a * t[..., 1]) * dt
+    return compose(pose, np.stack([dx, dy, w], axis=-1))
+
+
+def follower_body_twist_scalar(ego, follower, rel) -> tuple[float, float, float]:
+    """:func:`follower_body_twist` for one pair of world poses, in plain floats.
+
+    ``ego`` and ``follower`` are world poses (x, y, yaw); ``rel`` the relative twist. This is
+    the simulation's per-step path, where numpy's per-call overhead would cost more than the
+    arithmetic; tests check it against the array version.
+    """
+    ex, ey, eyaw = ego
+    fx, fy, fyaw = follower
+    vx, vy, w = rel
+    # T_FE = T_F^-1 T_E: the ego's pose in the follower frame.
+    c, s = math.cos(fyaw), math.sin(fyaw)
+    dx, dy = ex - fx, ey - fy
+    px, py = c * dx + s * dy, -s * dx + c * dy
+    th = eyaw - fyaw
+    ct, st = math.cos(th), math.sin(th)
+    return ct * vx - st * vy + py * w, st * vx + ct * vy - px * w, w

@@ -1,0 +1,499 @@
+"""The headless simulation API that the browser, evaluation and training all drive.
+
+One :class:`World` is one MuJoCo model and data: two Diablos, the payload, a pool of bumps.
+``step`` advances one 50 Hz control period (4 physics steps) from either the policy's
+5-vector command or two body twists; ``state`` reads poses, wheel speeds and contacts.
+Disturbances (bumps, frictions, payload mass and size, leg heights) are model edits that
+keep the robots' state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from app import geometry
+from app.model import dimensions as D
+from app.model import scene
+from app.model.scene import PayloadSpec
+from app.sim.lowlevel import (
+    LowLevelConfig,
+    RobotFirmware,
+    leg_joint_targets,
+    measured_leg_length,
+    validate_leg_length,
+)
+
+CONTROL_DT = 0.02
+DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
+ACTION_LIMITS = np.array([0.5, 1.0, 0.5, 0.5, 1.0])  # v_e, w_e, v_fx, v_fy, w_f
+DROP_Z = 0.2
+ROBOTS = scene.ROBOTS
+_LIMITS = ACTION_LIMITS.tolist()
+_BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
+              int(mujoco.mjtWarning.mjWARN_BADQVEL)]
+
+
+def _float_list(value, n: int, name: str) -> list[float]:
+    """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
+    try:
+        out = [float(v) for v in (value.ravel() if isinstance(value, np.ndarray) else value)]
+    except (TypeError, ValueError):
+        out = []
+    if len(out) != n or not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name}: need {n} finite numbers, got {value!r}")
+    return out
+
+
+def _check_friction(value: float, name: str) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 3.0):
+        raise ValueError(f"{name}: friction must be in (0, 3], got {value!r}")
+    return float(value)
+
+
+def resolve_height(value: float | str, name: str = "height") -> float:
+    if isinstance(value, str):
+        try:
+            return D.LEG_HEIGHTS[value]
+        except KeyError:
+            raise ValueError(f"{name}: expected 'max', 'mid' or metres, got {value!r}") from None
+    return validate_leg_length(value, name)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything a reset needs. Start offsets are in the start frame (x along the path)."""
+
+    payload: str = "S1"
+    payload_size: tuple[float, float, float] | None = None  # overrides the named payload
+    payload_mass: float | None = None
+    payload_friction: float = scene.PAYLOAD_FRICTION
+    ground_friction: float = scene.GROUND_FRICTION
+    height: float | str = "max"
+    follower_height: float | str | None = None  # None: same as the ego
+    spacing: float = 0.55
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # payload centre x, y, yaw
+    ego_offset: tuple[float, float] = (0.0, 0.0)
+    follower_offset: tuple[float, float] = (0.0, 0.0)
+    actuator_delay: float = 0.0  # s, 0..0.02
+    roll_levelling: bool = True
+    dynamics: str = "paper"
+    seed: int = 0
+
+    def payload_spec(self) -> PayloadSpec:
+        base = scene.payload_spec(self.payload)
+        size = tuple(self.payload_size) if self.payload_size is not None else base.size
+        mass = self.payload_mass if self.payload_mass is not None else base.mass
+        name = base.name if (size, mass) == (base.size, base.mass) else "custom"
+        return PayloadSpec(size=size, mass=mass, name=name)
+
+    def validate(self) -> SimConfig:
+        self.payload_spec()
+        _check_friction(self.payload_friction, "payload_friction")
+        _check_friction(self.ground_friction, "ground_friction")
+        resolve_height(self.height, "height")
+        if self.follower_height is not None:
+            resolve_height(self.follower_height, "follower_height")
+        if not (math.isfinite(self.spacing) and 0.5 < self.spacing < 1.75):
+            raise ValueError(f"spacing: must be in (0.5, 1.75) m, got {self.spacing!r}")
+        for name in ("start", "ego_offset", "follower_offset"):
+            if not all(math.isfinite(v) for v in getattr(self, name)):
+                raise ValueError(f"{name}: must be finite numbers, got {getattr(self, name)}")
+        if not (math.isfinite(self.actuator_delay) and 0.0 <= self.actuator_delay <= 0.02):
+            raise ValueError(f"actuator_delay: must be in 0..0.02 s, got {self.actuator_delay!r}")
+        if self.dynamics != "paper":
+            raise ValueError(f"dynamics: only 'paper' (pitch locked) is modelled, "
+                             f"got {self.dynamics!r}")
+        return self
+
+
+@dataclass
+class Bump:
+    x: float
+    y: float
+    yaw: float
+    height: float
+    length: float
+
+
+@dataclass
+class WorldState:
+    """A snapshot; poses are (x, y, z, roll, pitch, yaw) in the world frame."""
+
+    time: float
+    ego: np.ndarray
+    follower: np.ndarray
+    payload: np.ndarray
+    wheel_speeds: np.ndarray  # (2 robots, left/right) rad/s
+    leg_lengths: np.ndarray  # (2 robots, left/right) m
+    body_twists: np.ndarray  # executed (v, w) per robot, as commanded to the firmware
+    dropped_lateral: float  # follower lateral velocity the action asked for but cannot do
+    payload_on: dict[str, bool]
+    dropped: bool
+
+    def planar(self, name: str) -> np.ndarray:
+        p = getattr(self, name)
+        return np.array([p[0], p[1], p[5]])
+
+
+@dataclass
+class StepInfo:
+    ego_twist: tuple[float, float]
+    follower_twist: tuple[float, float]
+    dropped_lateral: float
+    physics_error: str | None = None
+
+
+class PhysicsError(RuntimeError):
+    pass
+
+
+def _quat_to_rpy(q) -> tuple[float, float, float]:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class World:
+    """Two Diablos and a payload. Not thread-safe: one thread steps it."""
+
+    def __init__(self, config: SimConfig | None = None,
+                 lowlevel: LowLevelConfig | None = None):
+        self.config = (config or SimConfig()).validate()
+        self.model = scene.build_model(self.config.payload_spec(), self.config.spacing)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.lowlevel_config = lowlevel or LowLevelConfig()
+        self.firmware = [RobotFirmware(self.lowlevel_config, CONTROL_DT) for _ in ROBOTS]
+        self._base_qadr = np.array(
+            [m.jnt_qposadr[m.joint(f"{r}/x").id] for r in ROBOTS])  # x y z yaw roll
+        self._leg_qadr = np.array([[m.jnt_qposadr[m.joint(f"{r}/{j}_{s}").id]
+                                    for s in ("left", "right") for j in ("hip", "knee")]
+                                   for r in ROBOTS])
+        self._wheel_dadr = np.array([[m.jnt_dofadr[m.joint(f"{r}/wheel_{s}").id]
+                                      for s in ("left", "right")] for r in ROBOTS])
+        self._payload_qadr = m.jnt_qposadr[m.joint("payload").id]
+        self._payload_body = m.body("payload").id
+        self._payload_geom = m.geom("payload").id
+        self._ground_geoms = [m.geom("ground").id] + [m.geom(f"bump{i}").id
+                                                      for i in range(scene.BUMP_POOL)]
+        self._robot_geoms = {r: [m.geom(f"{r}/{g}").id for g in ("torso", "bar_front",
+                                                                   "bar_rear")]
+                             for r in ROBOTS}
+        # Actuator order per robot: hip_l, knee_l, wheel_l, hip_r, knee_r, wheel_r.
+        self._leg_act = np.array([[m.actuator(f"{r}/{j}_{s}").id for s in ("left", "right")
+                                   for j in ("hip", "knee")] for r in ROBOTS])
+        self._wheel_act = np.array([[m.actuator(f"{r}/wheel_{s}").id
+                                     for s in ("left", "right")] for r in ROBOTS])
+        self._leg_qadr_list = self._leg_qadr.tolist()
+        self._ctrl_list = [0.0] * m.nu
+        self._roll_qadr = (self._base_qadr + 4).tolist()
+        self._act_list = [self._leg_act[r].tolist() + self._wheel_act[r].tolist()
+                          for r in range(2)]
+        self._bump_mocap = [m.body_mocapid[m.body(f"bump{i}").id] for i in range(scene.BUMP_POOL)]
+        self.bumps: dict[int, Bump] = {}
+        self._ctrl_prev = np.zeros(m.nu)
+        self._gain_target = [-1.0, -1.0]
+        self._twists = np.zeros((2, 2))
+        self._dropped_lateral = 0.0
+        self._state: WorldState | None = None
+        self.rng = np.random.default_rng(self.config.seed)
+        self.reset(self.config)
+
+    # ----------------------------------------------------------------- reset & config
+    def reset(self, config: SimConfig | None = None, seed: int | None = None) -> WorldState:
+        """Put the pair and the payload at the start; keeps bumps. Rebuilds only if the
+        spacing changed (the payload and frictions are model edits)."""
+        config = (config or self.config)
+        if seed is not None:
+            config = replace(config, seed=seed)
+        config.validate()
+        if config.spacing != self.config.spacing:
+            self.model = scene.build_model(config.payload_spec(), config.spacing)
+            self.data = mujoco.MjData(self.model)
+            for i, b in list(self.bumps.items()):
+                self._place_bump(i, b)
+        self.config = config
+        self.rng = np.random.default_rng(config.seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        self._apply_payload(config.payload_spec(), move=False)
+        self.set_payload_friction(config.payload_friction)
+        self.set_ground_friction(config.ground_friction)
+        self.lowlevel_config.roll_levelling = config.roll_levelling
+        self._gain_target = [-1.0, -1.0]
+        self._delay_steps = round(config.actuator_delay / scene.TIMESTEP)
+
+        heights = [resolve_height(config.height)]
+        heights.append(resolve_height(config.follower_height, "follower_height")
+                       if config.follower_height is not None else heights[0])
+        for fw, h in zip(self.firmware, heights, strict=True):
+            fw.reset(h)
+        sx, sy, syaw = config.start
+        half = config.spacing / 2
+        offsets = [(half + config.ego_offset[0], config.ego_offset[1]),
+                   (-half + config.follower_offset[0], config.follower_offset[1])]
+        poses = geometry.compose(np.array([sx, sy, syaw]),
+                                 np.array([[ox, oy, 0.0] for ox, oy in offsets]))
+        for r in range(2):
+            a = self._base_qadr[r]
+            d.qpos[a:a + 5] = [poses[r, 0], poses[r, 1], D.hip_height(heights[r]), syaw, 0.0]
+            j1, j2 = leg_joint_targets(heights[r])
+            d.qpos[self._leg_qadr[r]] = [j1, j2, j1, j2]
+        # Payload centred between the robots, resting on the bar tops.
+        spec = self._payload
+        pz = [D.hip_height(h) + D.BAR_TOP_Z for h in heights]
+        pitch = math.atan2(pz[1] - pz[0], config.spacing)
+        centre = 0.5 * (poses[0, :2] + poses[1, :2])
+        pyaw = math.atan2(poses[0, 1] - poses[1, 1], poses[0, 0] - poses[1, 0])
+        a = self._payload_qadr
+        d.qpos[a:a + 3] = [centre[0], centre[1], 0.5 * sum(pz) + spec.size[2] / 2 + 1e-3]
+        q = np.zeros(4)
+        mujoco.mju_euler2Quat(q, [0.0, pitch, pyaw], "xyz")
+        d.qpos[a + 3:a + 7] = q
+        self._write_ctrl((0.0, 0.0), (0.0, 0.0), set_prev=True)
+        mujoco.mj_forward(m, d)
+        self._twists[:] = 0.0
+        self._dropped_lateral = 0.0
+        # Let the payload settle on the bars before time zero.
+        mujoco.mj_step(m, d, nstep=10)
+        d.time = 0.0
+        self._state = None
+        return self.state()
+
+    # ----------------------------------------------------------------------- stepping
+    def step(self, command=None, *, ego_twist=None, follower_twist=None) -> StepInfo:
+        """One control period. ``command`` is the policy's 5-vector (v_e, w_e, v_fx, v_fy,
+        w_f), clamped to the paper's limits; or give two body twists (v, w) directly."""
+        if command is not None:
+            if ego_twist is not None or follower_twist is not None:
+                raise ValueError("command: give a 5-vector or body twists, not both")
+            cmd = _float_list(command, 5, "command")
+            cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
+            q = self.data.qpos
+            e, f = self._base_qadr.tolist()
+            bvx, bvy, bw = geometry.follower_body_twist_scalar(
+                (q[e], q[e + 1], q[e + 3]), (q[f], q[f + 1], q[f + 3]), cmd[2:])
+            v, w = (cmd[0], bvx), (cmd[1], bw)
+            lateral = bvy
+        else:
+            ev = self._twist_arg(ego_twist, "ego_twist")
+            fv = self._twist_arg(follower_twist, "follower_twist")
+            v, w = (ev[0], fv[0]), (ev[1], fv[1])
+            lateral = 0.0
+        self._dropped_lateral = lateral
+        self._write_ctrl(v, w)
+        err = self._advance()
+        self._state = None
+        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
+                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+
+    @staticmethod
+    def _twist_arg(value, name: str) -> list[float]:
+        return [0.0, 0.0] if value is None else _float_list(value, 2, name)
+
+    def _write_ctrl(self, v, w, set_prev: bool = False) -> None:
+        """Run both robots' firmware and write the actuator targets (and leg gains)."""
+        d = self.data
+        q = d.qpos
+        if not set_prev:
+            self._ctrl_prev[:] = d.ctrl
+        ctrl = self._ctrl_list
+        for r in (0, 1):
+            fw = self.firmware[r]
+            a = self._act_list[r]  # hip_l, knee_l, hip_r, knee_r, wheel_l, wheel_r
+            ctrl[a[4]], ctrl[a[5]] = fw.wheel_speeds(v[r], w[r])
+            hl, kl, hr, kr = self._leg_qadr_list[r]
+            hip_l, hip_r = fw.legs(q[self._roll_qadr[r]], measured_leg_length(q[hl], q[kl]),
+                                   measured_leg_length(q[hr], q[kr]))
+            ctrl[a[0]], ctrl[a[1]], ctrl[a[2]], ctrl[a[3]] = hip_l, -2 * hip_l, hip_r, -2 * hip_r
+            if fw.leg_target != self._gain_target[r]:
+                self._set_leg_gains(r, fw.leg_target, fw.gain_scale())
+        d.ctrl[:] = ctrl
+        self._twists[:] = ((self.firmware[0].v, self.firmware[0].w),
+                           (self.firmware[1].v, self.firmware[1].w))
+        if set_prev:
+            self._ctrl_prev[:] = d.ctrl
+
+    def _set_leg_gains(self, r: int, target: float, scale: float) -> None:
+        """Gain scheduling on the leg target: the same vertical stiffness at every height."""
+        m = self.model
+        self._gain_target[r] = target
+        ids = self._act_list[r][:4]
+        m.actuator_gainprm[ids, 0] = scene.LEG_KP * scale
+        m.actuator_biasprm[ids, 1] = -scene.LEG_KP * scale
+        m.actuator_biasprm[ids, 2] = -scene.LEG_KV * scale
+
+    def _advance(self) -> str | None:
+        m, d = self.model, self.data
+        t0 = d.time
+        k = self._delay_steps
+        if k:
+            new = d.ctrl.copy()
+            d.ctrl[:] = self._ctrl_prev
+            mujoco.mj_step(m, d, nstep=k)
+            d.ctrl[:] = new
+        if DECIMATION - k:
+            mujoco.mj_step(m, d, nstep=DECIMATION - k)
+        # MuJoCo resets the data itself on a bad state and counts a warning.
+        if d.warning.number[_BAD_STATE].any() or not math.isfinite(float(d.qpos.sum())):
+            msg = f"physics became unstable (NaN) near t={t0:.2f} s; the world was reset"
+            self.reset()
+            return msg
+        return None
+
+    # ------------------------------------------------------------------------ reading
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def _ego_to_follower(self) -> np.ndarray:
+        q = self.data.qpos
+        e, f = self._base_qadr
+        return geometry.relative(q[[e, e + 1, e + 3]], q[[f, f + 1, f + 3]])
+
+    def planar_poses(self) -> np.ndarray:
+        """(3, 3): ego, follower, payload as (x, y, yaw); the fast path for controllers."""
+        q = self.data.qpos
+        e, f = self._base_qadr
+        a = self._payload_qadr
+        w, x, y, z = q[a + 3:a + 7]
+        pyaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return np.array([[q[e], q[e + 1], q[e + 3]], [q[f], q[f + 1], q[f + 3]],
+                         [q[a], q[a + 1], pyaw]])
+
+    def state(self) -> WorldState:
+        if self._state is not None:
+            return self._state
+        d = self.data
+        q = d.qpos
+        robots = []
+        for r in range(2):
+            a = self._base_qadr[r]
+            robots.append(np.array([q[a], q[a + 1], q[a + 2], q[a + 4], 0.0,
+                                    geometry.wrap_angle(q[a + 3])]))
+        a = self._payload_qadr
+        roll, pitch, yaw = _quat_to_rpy(q[a + 3:a + 7])
+        payload = np.array([q[a], q[a + 1], q[a + 2], roll, pitch, yaw])
+        lengths = np.array([[measured_leg_length(q[hl], q[kl]), measured_leg_length(q[hr], q[kr])]
+                            for hl, kl, hr, kr in self._leg_qadr_list])
+        on = {r: False for r in ROBOTS}
+        ground = False
+        if d.ncon:
+            pairs = d.contact.geom[: d.ncon]
+            mine = pairs[(pairs == self._payload_geom).any(axis=1)]
+            other = mine.sum(axis=1) - self._payload_geom
+            for r in ROBOTS:
+                on[r] = bool(np.isin(other, self._robot_geoms[r]).any())
+            ground = bool(np.isin(other, self._ground_geoms).any())
+        self._state = WorldState(
+            time=float(d.time), ego=robots[0], follower=robots[1], payload=payload,
+            wheel_speeds=d.qvel[self._wheel_dadr].copy(), leg_lengths=lengths,
+            body_twists=self._twists.copy(), dropped_lateral=self._dropped_lateral,
+            payload_on=on, dropped=bool(payload[2] < DROP_Z or ground))
+        return self._state
+
+    # ------------------------------------------------------------------- disturbances
+    def set_ground_friction(self, mu: float) -> None:
+        mu = _check_friction(mu, "ground_friction")
+        self.model.geom_friction[self._ground_geoms, 0] = mu
+        self.config = replace(self.config, ground_friction=mu)
+
+    def set_payload_friction(self, mu: float) -> None:
+        mu = _check_friction(mu, "payload_friction")
+        self.model.geom_friction[self._payload_geom, 0] = mu
+        self.config = replace(self.config, payload_friction=mu)
+
+    @property
+    def _payload(self) -> PayloadSpec:
+        return self.config.payload_spec()
+
+    def set_payload(self, payload: str | PayloadSpec | None = None, *,
+                    size=None, mass: float | None = None) -> PayloadSpec:
+        """Change the payload while running: a named one, or a new size and/or mass."""
+        base = (scene.payload_spec(payload) if isinstance(payload, str)
+                else payload or self._payload)
+        spec = PayloadSpec(size=tuple(float(s) for s in (size if size is not None
+                                                          else base.size)),
+                           mass=float(mass if mass is not None else base.mass),
+                           name=base.name if size is None and mass is None else "custom")
+        self._apply_payload(spec, move=True)
+        self.config = replace(self.config, payload=spec.name if spec.name in scene.PAYLOADS
+                              else self.config.payload, payload_size=spec.size,
+                              payload_mass=spec.mass)
+        return spec
+
+    def _apply_payload(self, spec: PayloadSpec, move: bool) -> None:
+        m, d = self.model, self.data
+        g, b = self._payload_geom, self._payload_body
+        old_half_z = float(m.geom_size[g, 2])
+        half = np.asarray(spec.size) / 2
+        m.geom_size[g] = half
+        m.geom_rbound[g] = float(np.linalg.norm(half))
+        m.geom_aabb[g] = np.concatenate([np.zeros(3), half])
+        m.body_mass[b] = spec.mass
+        m.body_inertia[b] = scene.box_inertia(spec.mass, spec.size)
+        if move:  # keep the bottom face where it was
+            d.qpos[self._payload_qadr + 2] += half[2] - old_half_z
+            mujoco.mj_forward(m, d)
+        self._state = None
+
+    def set_leg_height(self, height: float | str, robot: str = "both") -> None:
+        if robot not in ("ego", "follower", "both"):
+            raise ValueError(f"robot: expected 'ego', 'follower' or 'both', got {robot!r}")
+        h = resolve_height(height)
+        for r in {"ego": [0], "follower": [1], "both": [0, 1]}[robot]:
+            self.firmware[r].leg_target = h
+
+    def set_roll_levelling(self, on: bool) -> None:
+        self.lowlevel_config.roll_levelling = bool(on)
+
+    def add_bump(self, x: float, y: float, yaw: float = 0.0, height: float = 0.03,
+                 length: float = 1.0) -> int:
+        """A rounded speed bump (a buried cylinder) centred at (x, y), its long axis at
+        ``yaw + pi/2`` (``yaw`` is the direction of travel over it). Returns its id."""
+        for name, v in (("x", x), ("y", y), ("yaw", yaw)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: must be finite, got {v!r}")
+        if not (math.isfinite(height) and 0.005 <= height <= 0.06):
+            raise ValueError(f"height: bump height must be in 0.005..0.06 m, got {height!r}")
+        if not (math.isfinite(length) and 0.05 <= length <= 5.0):
+            raise ValueError(f"length: bump length must be in 0.05..5 m, got {length!r}")
+        free = [i for i in range(scene.BUMP_POOL) if i not in self.bumps]
+        if not free:
+            raise ValueError(f"bumps: at most {scene.BUMP_POOL} bumps at a time")
+        bump = Bump(float(x), float(y), float(yaw), float(height), float(length))
+        self._place_bump(free[0], bump)
+        self.bumps[free[0]] = bump
+        return free[0]
+
+    def _place_bump(self, i: int, b: Bump) -> None:
+        m, d = self.model, self.data
+        g = m.geom(f"bump{i}").id
+        m.geom_size[g, 1] = b.length / 2
+        m.geom_rbound[g] = math.hypot(scene.BUMP_RADIUS, b.length / 2)
+        m.geom_aabb[g, 3:] = [scene.BUMP_RADIUS, scene.BUMP_RADIUS, b.length / 2]
+        mid = self._bump_mocap[i]
+        d.mocap_pos[mid] = [b.x, b.y, b.height - scene.BUMP_RADIUS]
+        d.mocap_quat[mid] = [math.cos(b.yaw / 2), 0, 0, math.sin(b.yaw / 2)]
+        self._state = None
+
+    def remove_bump(self, bump_id: int) -> None:
+        if bump_id not in self.bumps:
+            raise ValueError(f"bump_id: no bump {bump_id!r}")
+        del self.bumps[bump_id]
+        mid = self._bump_mocap[bump_id]
+        self.data.mocap_pos[mid] = [0, 0, scene.BUMP_PARK_Z - bump_id]
+
+    def clear_bumps(self) -> None:
+        for i in list(self.bumps):
+            self.remove_bump(i)
+
+
+__all__ = ["World", "SimConfig", "WorldState", "StepInfo", "Bump", "CONTROL_DT",
+           "ACTION_LIMITS", "PhysicsError", "field"]
