@@ -1,0 +1,393 @@
+"""Path files, validation, generators, smoothing and nearest-waypoint search."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+
+from app import paths
+from app.paths import PathError
+
+PATHS_DIR = FsPath(__file__).resolve().parent.parent / "paths"
+PATH_FILES = sorted(PATHS_DIR.glob("*.csv"))
+
+
+def _write(tmp_path: FsPath, text: str, name: str = "p.csv") -> FsPath:
+    file = tmp_path / name
+    file.write_text(text, newline="")
+    return file
+
+
+def _error(file) -> str:
+    with pytest.raises(PathError) as info:
+        paths.load_path(file)
+    message = str(info.value)
+    assert "\n" not in message
+    assert "\r" not in message
+    assert message.startswith(f"{file}: ")
+    return message
+
+
+# -- files ------------------------------------------------------------------------------------
+
+
+def test_load_accepts_crlf_whitespace_and_trailing_lines(tmp_path):
+    file = _write(tmp_path, " x , y \r\n0,0\r\n1, 0\r\n1,1\r\n\r\n\n  \n")
+    np.testing.assert_array_equal(paths.load_path(file), [[0, 0], [1, 0], [1, 1]])
+
+
+def test_load_drops_consecutive_duplicates(tmp_path):
+    file = _write(tmp_path, "x,y\n0,0\n0,0\n1,0\n1,0\n2,0\n0,0\n")
+    np.testing.assert_array_equal(paths.load_path(file), [[0, 0], [1, 0], [2, 0], [0, 0]])
+
+
+def test_save_load_roundtrip(tmp_path):
+    pts = paths.figure_eight(spacing=0.05)
+    file = tmp_path / "eight.csv"
+    paths.save_path(file, pts)
+    assert file.read_text().startswith("x,y\n0.0,0.0\n")
+    np.testing.assert_allclose(paths.load_path(file), pts, atol=1e-9)
+    with pytest.raises(PathError):
+        paths.save_path(tmp_path / "bad.csv", [[0.0, 0.0]])
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        ("", "empty"),
+        ("\n\n  \n", "empty"),
+        ("x,y\n", "no points"),
+        ("x,y\n1,2\n", "at least two points"),
+        ("x,y\n1,2\n1,2\n1,2\n", "same"),
+        ("x,y\n0,0\n1,nan\n", "line 3"),
+        ("x,y\n0,0\ninf,1\n", "line 3"),
+        ("x,y\n0,0\n1,0\n2,abc\n", "line 4: 'abc' is not a number"),
+        ("x,y\n0,0\n1,0,5\n", "line 3: expected 2 values"),
+        ("x,y\n0,0\n1\n", "line 3: expected 2 values"),
+        ("x,y\n0,0\n\n1,0\n", "line 3: empty line"),
+        ("a,b\n0,0\n1,0\n", "header"),
+        ("0,0\n1,0\n", "header"),
+        ("x,y,z\n0,0,0\n", "header"),
+        ("x,y\n0,0\n0.0000001,0\n", "too short"),
+    ],
+)
+def test_bad_files(tmp_path, text, expect):
+    assert expect in _error(_write(tmp_path, text))
+
+
+def test_missing_file(tmp_path):
+    assert "not found" in _error(tmp_path / "nope.csv")
+
+
+def test_directory(tmp_path):
+    assert "directory" in _error(tmp_path)
+
+
+def test_binary_file(tmp_path):
+    file = tmp_path / "bin.csv"
+    file.write_bytes(b"x,y\n\xff\xfe\x00\n")
+    assert "UTF-8" in _error(file)
+
+
+def test_huge_file_is_refused_before_reading(tmp_path):
+    file = tmp_path / "huge.csv"
+    with open(file, "wb") as fh:
+        fh.write(b"x,y\n")
+        fh.truncate(paths.MAX_PATH_BYTES + 1)  # sparse: fast to create
+    assert "too large" in _error(file)
+
+
+def test_too_many_points(tmp_path):
+    n = paths.MAX_PATH_POINTS + 1
+    file = _write(tmp_path, "x,y\n" + "".join(f"{i},0\n" for i in range(n)))
+    assert "too many points" in _error(file)
+
+
+def test_parse_text_names_the_upload():
+    with pytest.raises(PathError, match=r"^upload 'mine\.csv': line 2"):
+        paths.parse_path_text("x,y\n1,zz\n", "upload 'mine.csv'")
+
+
+def test_validate_points():
+    out = paths.validate_points([[0, 0], [0, 0], [1, 1]])
+    assert out.dtype == np.float64
+    assert out.shape == (2, 2)
+    pts = np.array([[0.0, 0.0], [1.0, 0.0]])
+    assert paths.validate_points(pts) is not pts
+    for bad, expect in [
+        (np.zeros((3, 3)), "shape"),
+        ([1, 2, 3], "shape"),
+        ([[0, 0], [1, np.nan]], "point 1 is not finite"),
+        ([[0, 0], [0, 0]], "same"),
+        ("abc", "numbers"),
+        (np.zeros((paths.MAX_PATH_POINTS + 1, 2)), "too many"),
+    ]:
+        with pytest.raises(PathError, match=expect) as info:
+            paths.validate_points(bad, source="browser")
+        assert str(info.value).startswith("browser: ")
+
+
+@pytest.mark.parametrize(
+    ("name", "expect"),
+    [
+        ("My Path", "my_path"),
+        ("figure-8 v2.csv", "figure-8_v2"),
+        ("../../etc/passwd", "etcpasswd"),
+        ("..hidden", "hidden"),
+        ("--rm -rf", "rm_-rf"),
+        ("Ünïcode ok", "ncode_ok"),
+        ("a" * 100, "a" * 64),
+    ],
+)
+def test_sanitize_path_name(name, expect):
+    assert paths.sanitize_path_name(name) == expect
+
+
+@pytest.mark.parametrize("name", ["", "   ", "...", "***.csv", "-_-", "日本"])
+def test_sanitize_path_name_rejects(name):
+    with pytest.raises(PathError):
+        paths.sanitize_path_name(name)
+
+
+# -- geometry ---------------------------------------------------------------------------------
+
+
+def test_resample():
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0], [3.0, 2.0]])
+    out = paths.resample(pts, 0.01)
+    step = np.hypot(*np.diff(out, axis=0).T)
+    assert step.max() <= 0.01 * 1.001
+    assert step.min() > 0.01 * 0.9  # chords at the corners
+    np.testing.assert_array_equal(out[[0, -1]], pts[[0, -1]])
+    assert paths.Path(out).length == pytest.approx(5.0, abs=0.01)
+    with pytest.raises(ValueError, match="spacing"):
+        paths.resample(pts, 0.0)
+
+
+@pytest.mark.parametrize("spacing", [0.005, 0.1])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_curvature_of_an_arc(spacing, sign):
+    radius = 3.0
+    k = paths.curvature(paths.arc(radius, sign * 1.5, spacing))
+    np.testing.assert_allclose(k, sign / radius, rtol=1e-3)  # left turn positive
+
+
+def test_curvature_of_a_straight_and_a_noisy_line():
+    assert np.abs(paths.curvature(paths.straight(2.0))).max() < 1e-9
+    rng = np.random.default_rng(0)
+    noisy = paths.straight(5.0) + rng.normal(0.0, 2e-4, (1001, 2))
+    assert np.abs(paths.curvature(noisy)).max() < 0.3
+
+
+def test_smooth_right_angle_corner():
+    pts = paths.smooth_polyline([[0, 0], [3, 0], [3, 3]], min_turn_radius=0.8, spacing=0.005)
+    assert np.abs(paths.curvature(pts)).max() <= 1 / 0.8
+    np.testing.assert_allclose(pts[0], [0, 0], atol=0.03)
+    np.testing.assert_allclose(pts[-1], [3, 3], atol=0.03)
+    step = np.hypot(*np.diff(pts, axis=0).T)
+    np.testing.assert_allclose(step, 0.005, rtol=0.01)
+    assert paths.Path(pts).start_pose()[2] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "polyline",
+    [
+        [[0, 0], [0.5, 0], [0.5, 0.5], [1, 0.5]],  # corners too close for the radius
+        [[0, 0], [2, 0], [2, 2], [0, 2], [0, 0.5]],  # spiral-in
+        [[0, 0], [1, 0], [1.3, 0.2], [1.5, 0.6], [1.6, 1.2]],  # several same-way turns
+        [[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]],  # closed loop
+    ],
+)
+def test_smooth_polyline_respects_the_radius(polyline):
+    pts = paths.smooth_polyline(polyline, min_turn_radius=1.5)
+    assert np.abs(paths.curvature(pts)).max() <= 1 / 1.5
+    np.testing.assert_allclose(pts[0], polyline[0], atol=0.03)
+    np.testing.assert_allclose(pts[-1], polyline[-1], atol=0.03)
+
+
+def test_smooth_noisy_freehand_stroke():
+    rng = np.random.default_rng(1)
+    x = np.linspace(0.0, 6.0, 600)
+    stroke = np.c_[x, np.sin(x)] + rng.normal(0.0, 0.005, (600, 2))
+    pts = paths.smooth_polyline(stroke)
+    assert np.abs(paths.curvature(pts)).max() <= 1 / 0.8
+    assert np.abs(np.interp(pts[:, 0], x, np.sin(x)) - pts[:, 1]).max() < 0.05
+
+
+def test_smooth_two_points_is_a_straight_line():
+    pts = paths.smooth_polyline([[1.0, 1.0], [2.0, 2.0]], spacing=0.01)
+    assert np.abs(paths.curvature(pts)).max() < 1e-9
+    np.testing.assert_allclose(pts[[0, -1]], [[1, 1], [2, 2]])
+
+
+def test_smooth_bad_input():
+    for bad in ([[0, 0]], [[0, 0], [0, 0]], [[0, 0], [5, 0], [0, 0]], [[0, 0], [np.inf, 0]]):
+        with pytest.raises(PathError):
+            paths.smooth_polyline(bad)
+
+
+GENERATORS = {
+    "straight": paths.straight,
+    "arc": lambda: paths.arc(2.0, 1.0, 0.005),
+    "sine": paths.sine,
+    "gradual_sine": paths.gradual_sine,
+    "variable_sine": paths.variable_sine,
+    "s_curve": paths.s_curve,
+    "lane_change": paths.lane_change,
+    "figure_eight": paths.figure_eight,
+    "lab_loop": paths.lab_loop,
+}
+
+
+@pytest.mark.parametrize("name", GENERATORS)
+def test_generators_are_followable(name):
+    pts = GENERATORS[name]()
+    path = paths.Path(pts)
+    assert np.abs(paths.curvature(pts)).max() < 1 / 1.5
+    np.testing.assert_allclose(pts[0], [0.0, 0.0], atol=1e-12)
+    assert path.start_pose()[2] == pytest.approx(0.0, abs=0.01)  # first chord of an arc
+    assert path.length <= 30.0
+    np.testing.assert_allclose(np.diff(path.s), path.spacing, rtol=1e-3)
+
+
+def test_lab_loop_fits_the_lab():
+    pts = paths.lab_loop()
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    assert extent[0] <= 5.0
+    assert extent[1] <= 2.0
+
+
+# -- shipped files ----------------------------------------------------------------------------
+
+
+def test_expected_files_are_shipped():
+    names = {f.name for f in PATH_FILES}
+    assert {"gradual_sine.csv", "variable_curvature.csv", "constant_curvature.csv",
+            "straight_5m.csv", "s_curve.csv", "lane_change.csv", "figure_eight.csv",
+            "lab_loop.csv"} <= names
+
+
+@pytest.mark.parametrize("file", PATH_FILES, ids=lambda f: f.name)
+def test_shipped_files_load_and_are_followable(file):
+    pts = paths.load_path(file)
+    assert file.stat().st_size < 1_000_000
+    assert np.abs(paths.curvature(pts)).max() < 1 / 1.5
+    assert paths.Path(pts).length <= 30.0
+
+
+def test_shipped_spacings():
+    dense = paths.Path(paths.load_path(PATHS_DIR / "variable_curvature.csv"))
+    sparse = paths.Path(paths.load_path(PATHS_DIR / "constant_curvature.csv"))
+    train = paths.Path(paths.load_path(PATHS_DIR / "gradual_sine.csv"))
+    assert dense.spacing == pytest.approx(0.005, rel=0.01)
+    assert sparse.spacing == pytest.approx(0.1, rel=0.01)
+    assert train.spacing == pytest.approx(0.005, rel=0.01)
+    assert np.abs(paths.curvature(dense.points)).max() < 1 / 2.5
+    assert 12.0 <= dense.length <= 15.0
+
+
+# -- Path queries -----------------------------------------------------------------------------
+
+
+def test_path_attributes():
+    path = paths.Path([[0, 0], [1, 0], [1, 1]])
+    np.testing.assert_allclose(path.s, [0, 1, 2])
+    np.testing.assert_allclose(path.tangent_yaw, [0, math.pi / 2, math.pi / 2])
+    assert path.length == 2.0
+    assert path.spacing == 1.0
+    assert len(path) == 3
+    assert path.start_pose() == (0.0, 0.0, 0.0)
+    assert path.distance_to_end([1.0, 4.0]) == pytest.approx(3.0)
+    np.testing.assert_allclose(path.distance_to_end([[1, 1], [0, 1]]), [0, 1])
+    np.testing.assert_allclose(path.point_at(1.5), [1.0, 0.5])
+    with pytest.raises(PathError):
+        paths.Path([[0, 0]])
+
+
+def test_nearest_index_windowed_matches_global():
+    path = paths.Path(paths.variable_sine())
+    rng = np.random.default_rng(2)
+    hint = rng.integers(0, len(path), 500)
+    xy = path.points[hint] + rng.normal(0.0, 0.2, (500, 2))
+    drift = np.clip(hint + rng.integers(-100, 100, 500), 0, len(path) - 1)  # a stale hint
+    glob = path.nearest_index(xy)
+    win = path.nearest_index(xy, hint=drift, window=1.5)
+    inside = np.abs(path.s[glob] - path.s[drift]) <= 1.5
+    assert inside.mean() > 0.95
+    np.testing.assert_array_equal(win[inside], glob[inside])
+    # Brute force agrees with the global search.
+    brute = np.argmin(((xy[:, None, :] - path.points[None]) ** 2).sum(-1), axis=1)
+    np.testing.assert_array_equal(glob, brute)
+    assert isinstance(path.nearest_index(xy[0]), int)
+    assert path.nearest_index(xy[0], hint=int(drift[0]), window=1.5) == win[0]
+
+
+def test_windowed_geometric_errors_match_global():
+    path = paths.Path(paths.figure_eight(spacing=0.05))
+    rng = np.random.default_rng(3)
+    hint = rng.integers(0, len(path), 200)
+    xy = path.points[hint] + rng.normal(0.0, 0.05, (200, 2))
+    yaw = rng.uniform(-math.pi, math.pi, 200)
+    g = path.geometric_errors(xy, yaw)
+    w = path.geometric_errors(xy, yaw, hint=hint, window=0.5)
+    same = np.abs(g[2] - path.s[hint]) < 0.3  # the global projection lies in the window
+    for a, b in zip(g, w, strict=True):
+        np.testing.assert_allclose(a[same], b[same], atol=1e-12)
+    p = path.paper_errors(xy, yaw, hint=hint, window=0.5)
+    assert np.all(p[0] >= 0)
+    assert np.all(np.abs(p[1]) <= math.pi)
+
+
+def test_figure_eight_crossing_follows_the_hint():
+    path = paths.Path(paths.figure_eight())
+    second = int(np.argmin(np.abs(path.s - path.length / 2)))  # the crossing, second pass
+    np.testing.assert_allclose(path.points[second], [0.0, 0.0], atol=0.01)
+    probe = [0.01, 0.002]
+    assert path.s[path.nearest_index(probe, hint=3, window=1.0)] < 1.0
+    near = path.nearest_index(probe, hint=second - 20, window=1.0)
+    assert abs(path.s[near] - path.length / 2) < 0.1
+    # The two passes cross at 60 degrees: the windowed heading follows the branch.
+    _, he_first, _ = path.paper_errors(probe, 0.0, hint=3, window=1.0)
+    _, he_second, _ = path.paper_errors(probe, 0.0, hint=second, window=1.0)
+    assert he_first == pytest.approx(0.0, abs=0.01)
+    assert he_second == pytest.approx(math.pi / 3, abs=0.01)
+    _, ghe, s_proj = path.geometric_errors(probe, 0.0, hint=second, window=1.0)
+    assert ghe == pytest.approx(math.pi / 3, abs=0.01)
+    assert abs(s_proj - path.length / 2) < 0.1
+
+
+def test_batch_of_64_on_a_dense_path_is_fast():
+    import time
+
+    path = paths.Path(paths.gradual_sine())
+    rng = np.random.default_rng(4)
+    hint = rng.integers(0, len(path), 64)
+    xy = path.points[hint] + rng.normal(0.0, 0.05, (64, 2))
+    start = time.perf_counter()
+    for _ in range(200):
+        idx = path.nearest_index(xy, hint=hint, window=0.5)
+        path.geometric_errors(xy, 0.0, hint=idx, window=0.5)
+    assert (time.perf_counter() - start) / 200 < 0.01
+
+
+def test_paper_errors_at_the_last_waypoint_use_the_last_segment():
+    path = paths.Path([[0, 0], [1, 0], [2, 1]])
+    cte, he, idx = path.paper_errors([2.5, 1.0], 0.0)
+    assert idx == 2
+    assert cte == pytest.approx(0.5)
+    assert he == pytest.approx(math.pi / 4)
+
+
+def test_geometric_errors_beyond_the_end():
+    path = paths.Path(paths.straight(1.0, 0.1))
+    cte, _, s_proj = path.geometric_errors([[2.0, 0.0], [-1.0, -1.0]], [0.0, 0.0])
+    np.testing.assert_allclose(np.abs(cte), [1.0, math.sqrt(2)])
+    np.testing.assert_allclose(s_proj, [1.0, 0.0])
+
+
+def test_wrap_angle():
+    a = paths.wrap_angle(np.array([0.0, math.pi + 0.1, -math.pi - 0.1, 7 * math.pi]))
+    np.testing.assert_allclose(a, [0.0, -math.pi + 0.1, math.pi - 0.1, -math.pi], atol=1e-12)
