@@ -41,6 +41,8 @@ class LowLevelConfig:
     max_yaw_rate: float = D.MAX_YAW_RATE
     roll_levelling: bool = True
     roll_gain: float = 0.6  # fraction of the measured roll removed per control period
+    roll_deadband: float = 0.006  # rad: the levelling ignores roll this small (no chatter)
+    roll_filter: float = 0.5  # weight of the newest roll sample in the low-pass filter
     leg_integral_gain: float = 0.2  # fraction of the leg-length error added per period
 
 
@@ -56,6 +58,7 @@ class RobotFirmware:
         self.v = 0.0  # ramped forward speed (what the wheels are asked for)
         self.w = 0.0
         self.level_diff = 0.0  # left minus right leg length
+        self.roll = 0.0  # low-passed base roll
         self.bias = [0.0, 0.0]  # integral action per leg
         self.leg_target = leg_target
 
@@ -81,8 +84,13 @@ class RobotFirmware:
         lengths; the knees follow as j2 = -2 j1."""
         c = self.config
         if c.roll_levelling:
-            self.level_diff = _clip(self.level_diff - c.roll_gain * D.TRACK_WIDTH
-                                    * math.tan(roll), -_LEVEL_SPAN, _LEVEL_SPAN)
+            # Integral action on the filtered roll outside a deadband: small roll is leg and
+            # contact noise, and integrating it makes a near-straight leg chatter.
+            self.roll += c.roll_filter * (roll - self.roll)
+            excess = abs(self.roll) - c.roll_deadband
+            if excess > 0.0:
+                step = c.roll_gain * D.TRACK_WIDTH * math.tan(math.copysign(excess, self.roll))
+                self.level_diff = _clip(self.level_diff - step, -_LEVEL_SPAN, _LEVEL_SPAN)
         else:
             self.level_diff = 0.0
         left = self.leg_target + 0.5 * self.level_diff

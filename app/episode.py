@@ -1,0 +1,134 @@
+"""An episode: one World, one PathTask, one controller, stepped one control period at a time.
+
+``eval``, ``table``, the browser app and recordings all run episodes through this class, so
+the observation, the metrics and the order of operations are the same everywhere.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.control.base import ControlInput, Controller
+from app.metrics import TrackingMetrics
+from app.paths import Path
+from app.sim.world import SimConfig, StepInfo, World
+from app.task import ACTION_LIMITS, PathTask, StepResult, TaskConfig
+
+BUMP_LAYOUTS = {"none": (), "single": (2.0,), "dual": (1.5, 3.0)}  # arc length of each bump
+BUMP_HEIGHT = 0.03
+S1_MASS_RANGE = (1.5, 2.15)
+
+
+def sim_config_for(path: Path, payload: str = "S1", height: float | str = "max",
+                   seed: int = 0, **overrides) -> SimConfig:
+    """A world at the start of ``path``; S1's mass is drawn from the paper's range by seed."""
+    mass = None
+    if payload == "S1":
+        mass = float(np.random.default_rng(seed).uniform(*S1_MASS_RANGE))
+    return SimConfig(payload=payload, payload_mass=mass, height=height,
+                     start=path.start_pose(), seed=seed, **overrides).validate()
+
+
+def place_bumps(world: World, path: Path, layout: str, height: float = BUMP_HEIGHT) -> list[int]:
+    """Bumps across the path at the layout's arc lengths (wide enough for both wheels)."""
+    if layout not in BUMP_LAYOUTS:
+        raise ValueError(f"bumps: expected one of {', '.join(BUMP_LAYOUTS)}, got {layout!r}")
+    ids = []
+    for s in BUMP_LAYOUTS[layout]:
+        s = min(s, path.length)
+        x, y = path.point_at(s)
+        i = min(int(np.searchsorted(path.s, s)), len(path) - 1)
+        ids.append(world.add_bump(float(x), float(y), float(path.tangent_yaw[i]), height, 1.2))
+    return ids
+
+
+@dataclass
+class EpisodeStep:
+    info: StepInfo
+    result: StepResult  # batch of one
+    command: np.ndarray
+    done: bool
+
+
+@dataclass
+class Episode:
+    world: World
+    path: Path
+    controller: Controller
+    task_config: TaskConfig = field(default_factory=TaskConfig)
+
+    def __post_init__(self) -> None:
+        self.task = PathTask(self.path, 1, self.task_config)
+        self.metrics = TrackingMetrics()
+        self.rng = np.random.default_rng(self.world.config.seed)
+        self.steps = 0
+        self.last: StepResult | None = None
+        self._begin()
+
+    def _begin(self) -> None:
+        s = self.world.state()
+        self.last = self.task.reset(self.world.planar_poses()[None], np.array([s.payload[2]]))
+        self.metrics.reset()
+        self.steps = 0
+        self.controller.reset()
+
+    def reset(self, config: SimConfig | None = None) -> None:
+        self.world.reset(config)
+        self.rng = np.random.default_rng(self.world.config.seed)
+        self._begin()
+
+    def set_path(self, path: Path) -> None:
+        self.path = path
+        self.task = PathTask(path, 1, self.task_config)
+        self._begin()
+
+    def control_input(self) -> ControlInput:
+        obs = self.task.noisy(self.last.obs[0], self.rng)
+        return ControlInput(self.world.time, self.world.planar_poses(), obs, self.path)
+
+    def step(self, command=None) -> EpisodeStep:
+        """Advance one control period with the controller's command (or ``command``)."""
+        cmd = self.controller.act(self.control_input()) if command is None else command
+        cmd = np.clip(np.asarray(cmd, dtype=float).reshape(5), -5.0, 5.0)
+        applied = np.clip(self.task.perturb_action(cmd, self.rng), -ACTION_LIMITS,
+                          ACTION_LIMITS)
+        info = self.world.step(applied)
+        s = self.world.state()
+        r = self.task.evaluate(self.world.planar_poses()[None], np.array([s.payload[2]]),
+                               np.array([s.time]), applied[None])
+        self.last = r
+        self.steps += 1
+        self.metrics.add(s.time, float(r.paper_cte[0]), float(r.paper_he[0]),
+                         float(r.geo_cte[0]), float(r.geo_he[0]))
+        done = bool(r.done[0]) or s.dropped
+        return EpisodeStep(info, r, applied, done)
+
+    def run(self, max_steps: int | None = None) -> dict:
+        """Run to termination; returns the metrics summary."""
+        t0 = _time.perf_counter()
+        limit = max_steps or int(self.task_config.time_limit / 0.02) + 1
+        last = None
+        for _ in range(limit):
+            last = self.step()
+            if last.done:
+                break
+        return self.summary(last, _time.perf_counter() - t0)
+
+    def summary(self, last: EpisodeStep | None = None, wall: float | None = None) -> dict:
+        r = self.last
+        out = self.metrics.summary()
+        out.update(
+            dropped=bool(r.dropped[0]) or self.world.state().dropped,
+            completed=bool(r.success[0]),
+            off_path=bool(r.off_path[0]),
+            bad_distance=bool(r.bad_distance[0]),
+            timeout=bool(r.timeout[0]),
+            sim_time_s=round(self.world.time, 3),
+            steps=self.steps,
+        )
+        if wall is not None:
+            out["wall_time_s"] = round(wall, 3)
+        return out
