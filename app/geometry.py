@@ -19,7 +19,9 @@ TAU = 2.0 * np.pi
 
 def wrap_angle(a):
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % TAU - np.pi
+    r = (np.asarray(a) + np.pi) % TAU - np.pi
+    # (a + pi) % 2pi rounds up to 2pi for a just below -pi.
+    return np.where(r >= np.pi, r - TAU, r)
 
 
 def compose(a, b) -> np.ndarray:
@@ -85,7 +87,7 @@ def integrate_body_twist(pose, twist, dt: float) -> np.ndarray:
     small = np.abs(w) < 1e-9
     ws = np.where(small, 1.0, w)
     a = np.where(small, 1.0 - w * w / 6, np.sin(ws) / ws)
-    b = np.where(small, w / 2, (1.0 - np.cos(ws)) / ws)
+    b = np.where(small, w / 2, 2.0 * np.sin(ws / 2) ** 2 / ws)
     dx = (a * t[..., 0] - b * t[..., 1]) * dt
     dy = (b * t[..., 0] + a * t[..., 1]) * dt
     return compose(pose, np.stack([dx, dy, w], axis=-1))

@@ -44,6 +44,7 @@ class LowLevelConfig:
     roll_deadband: float = 0.006  # rad: the levelling ignores roll this small (no chatter)
     roll_filter: float = 0.5  # weight of the newest roll sample in the low-pass filter
     leg_integral_gain: float = 0.2  # fraction of the leg-length error added per period
+    leg_rate: float = 0.3  # m/s: leg height changes are ramped (a drop makes the payload hop)
 
 
 class RobotFirmware:
@@ -60,7 +61,8 @@ class RobotFirmware:
         self.level_diff = 0.0  # left minus right leg length
         self.roll = 0.0  # low-passed base roll
         self.bias = [0.0, 0.0]  # integral action per leg
-        self.leg_target = leg_target
+        self.leg_target = leg_target  # what the user asked for
+        self.leg = leg_target  # the ramped target the legs follow
 
     def wheel_speeds(self, v_cmd: float, w_cmd: float) -> tuple[float, float]:
         """Ramp towards the commanded twist; returns (left, right) wheel speeds in rad/s."""
@@ -93,8 +95,10 @@ class RobotFirmware:
                 self.level_diff = _clip(self.level_diff - step, -_LEVEL_SPAN, _LEVEL_SPAN)
         else:
             self.level_diff = 0.0
-        left = self.leg_target + 0.5 * self.level_diff
-        right = self.leg_target - 0.5 * self.level_diff
+        dl = c.leg_rate * self.dt
+        self.leg += _clip(self.leg_target - self.leg, -dl, dl)
+        left = self.leg + 0.5 * self.level_diff
+        right = self.leg - 0.5 * self.level_diff
         # Keep both legs reachable, preserving the difference (the levelling) first.
         shift = max(0.0, max(left, right) - LEG_ABS_MAX) - max(0.0, LEG_ABS_MIN - min(left, right))
         left = _clip(left - shift, LEG_ABS_MIN, LEG_ABS_MAX)
