@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time as _time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -45,6 +46,14 @@ def place_bumps(world: World, path: Path, layout: str, height: float = BUMP_HEIG
     return ids
 
 
+class EpisodeListener(Protocol):
+    """Gets every step and every event of an episode (the recorder, the UI's plots)."""
+
+    def on_step(self, episode: Episode, step: EpisodeStep) -> None: ...
+
+    def on_event(self, episode: Episode, kind: str, data: dict) -> None: ...
+
+
 @dataclass
 class EpisodeStep:
     info: StepInfo
@@ -66,7 +75,20 @@ class Episode:
         self.rng = np.random.default_rng(self.world.config.seed)
         self.steps = 0
         self.last: StepResult | None = None
+        self.listeners: list[EpisodeListener] = []
         self._begin()
+
+    def add_listener(self, listener: EpisodeListener) -> None:
+        self.listeners.append(listener)
+
+    def remove_listener(self, listener: EpisodeListener) -> None:
+        if listener in self.listeners:
+            self.listeners.remove(listener)
+
+    def event(self, kind: str, **data) -> None:
+        """Tell the listeners that something happened (mode change, bump, friction...)."""
+        for listener in list(self.listeners):
+            listener.on_event(self, kind, data)
 
     def _begin(self) -> None:
         s = self.world.state()
@@ -79,11 +101,19 @@ class Episode:
         self.world.reset(config)
         self.rng = np.random.default_rng(self.world.config.seed)
         self._begin()
+        self.event("reset")
 
     def set_path(self, path: Path) -> None:
         self.path = path
         self.task = PathTask(path, 1, self.task_config)
         self._begin()
+        self.event("path", points=path.points.tolist(), source=path.source)
+
+    def set_controller(self, controller: Controller) -> None:
+        """Switch controllers without a reset (the robots keep moving)."""
+        self.controller = controller
+        controller.reset()
+        self.event("mode", controller=controller.name)
 
     def control_input(self) -> ControlInput:
         obs = self.task.noisy(self.last.obs[0], self.rng)
@@ -104,7 +134,10 @@ class Episode:
         self.metrics.add(s.time, float(r.paper_cte[0]), float(r.paper_he[0]),
                          float(r.geo_cte[0]), float(r.geo_he[0]))
         done = bool(r.done[0]) or s.dropped
-        return EpisodeStep(info, r, applied, done)
+        step = EpisodeStep(info, r, applied, done)
+        for listener in list(self.listeners):
+            listener.on_step(self, step)
+        return step
 
     def run(self, max_steps: int | None = None) -> dict:
         """Run to termination; returns the metrics summary."""

@@ -1,0 +1,1 @@
+"""Training: the vectorised environment over the same World and PathTask, PPO, export."""

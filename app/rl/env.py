@@ -1,0 +1,232 @@
+"""The vectorised training environment: many Worlds, the shared PathTask, two processes.
+
+Each worker process owns a slice of the worlds and steps them with MuJoCo; observation,
+reward and terminations come from :class:`app.task.PathTask` (the same code the browser
+and ``eval`` use), batched over the worlds that share a path. The main process only sees
+arrays, so PPO runs there while the workers are idle, and vice versa.
+
+Domain randomisation at every reset (DESIGN.md, the paper): payload friction 0.4-0.7 and
+mass 1.0-2.15 kg, payload size around S1 (and, as documented in the policy card, around S2
+for a third of the episodes), leg height 0.14-0.27 m, start anywhere along the path with
+lateral and heading offsets, small offsets of each robot, Gaussian noise (sigma 0.05) on
+observations and actions.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from app import paths as P
+from app.model import dimensions as D
+from app.sim.world import CONTROL_DT, SimConfig, World
+from app.task import ACTION_LIMITS, ACT_DIM, OBS_DIM, PathTask, TaskConfig
+
+GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths.py", "paths/gradual_sine.csv"))
+
+
+def training_paths() -> list[tuple[str, np.ndarray]]:
+    """The paper's training path, mirrored and sparse copies, and a few generated shapes
+    (none of them is an evaluation path)."""
+    mirror = GRADUAL_SINE * [1.0, -1.0]
+    return [
+        ("gradual_sine", GRADUAL_SINE),
+        ("gradual_sine_mirrored", mirror),
+        ("gradual_sine_sparse", P.resample(GRADUAL_SINE, 0.1)),
+        ("mirrored_sparse", P.resample(mirror, 0.1)),
+        ("s_curve", P.s_curve(radius=3.5, angle=1.0, lead=1.0, spacing=0.005)),
+        ("s_curve_mirrored_sparse", P.s_curve(radius=3.0, angle=1.1, lead=1.0,
+                                              spacing=0.1) * [1.0, -1.0]),
+        ("arc_left", P.arc(3.0, 2.5, spacing=0.005)),
+        ("arc_right_sparse", P.arc(5.0, -2.5, spacing=0.1)),
+    ]
+
+
+@dataclass
+class EnvConfig:
+    num_envs: int = 128
+    num_workers: int = 2
+    obs_noise: float = 0.05
+    action_noise: float = 0.05
+    payload_friction: tuple[float, float] = (0.4, 0.7)
+    payload_mass: tuple[float, float] = (1.0, 2.15)
+    s2_fraction: float = 1 / 3  # episodes with an S2-like payload
+    size_jitter: float = 0.1  # relative
+    leg_height: tuple[float, float] = D.LEG_RANGE
+    lateral_offset: float = 0.25  # m, start offset across the path
+    heading_offset: float = 0.15  # rad
+    robot_offset: float = 0.04  # m, each robot's own start offset
+    end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
+    time_limit: float = 60.0
+    seed: int = 0
+    paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
+
+
+class WorldBatch:
+    """A slice of the training worlds, stepped in this process."""
+
+    def __init__(self, config: EnvConfig, env_ids: np.ndarray):
+        self.config = config
+        self.ids = np.asarray(env_ids)
+        self.n = len(self.ids)
+        self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
+        task_cfg = TaskConfig(obs_noise=config.obs_noise, action_noise=config.action_noise,
+                              time_limit=config.time_limit)
+        self.path_objs = [P.Path(pts, name) for name, pts in config.paths]
+        self.path_of = self.ids % len(self.path_objs)
+        self.groups = [np.flatnonzero(self.path_of == k) for k in range(len(self.path_objs))]
+        self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
+                      for k, g in enumerate(self.groups)]
+        self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
+        self.obs = np.zeros((self.n, OBS_DIM))
+        self.poses = np.zeros((self.n, 3, 3))
+        self.payload_z = np.zeros(self.n)
+        self.times = np.zeros(self.n)
+
+    # -- randomisation ---------------------------------------------------------------------
+    def _random_config(self, i: int) -> SimConfig:
+        c, rng = self.config, self.rng
+        path = self.path_objs[self.path_of[i]]
+        s0 = rng.uniform(0.0, max(0.0, path.length - c.end_margin))
+        x, y = path.point_at(s0)
+        k = min(int(np.searchsorted(path.s, s0)), len(path) - 1)
+        yaw = path.tangent_yaw[k]
+        lat = rng.uniform(-c.lateral_offset, c.lateral_offset)
+        x, y = x - math.sin(yaw) * lat, y + math.cos(yaw) * lat
+        base = (1.75, 0.14, 0.06) if rng.random() >= c.s2_fraction else (1.0, 0.08, 0.2)
+        size = tuple(float(v * rng.uniform(1 - c.size_jitter, 1 + c.size_jitter)) for v in base)
+        ro = c.robot_offset
+        return SimConfig(
+            payload="S1", payload_size=size, payload_mass=float(rng.uniform(*c.payload_mass)),
+            payload_friction=float(rng.uniform(*c.payload_friction)),
+            height=float(rng.uniform(*c.leg_height)),
+            follower_height=None, start=(float(x), float(y),
+                                         float(yaw + rng.uniform(-c.heading_offset,
+                                                                 c.heading_offset))),
+            ego_offset=(float(rng.uniform(0.0, ro)), float(rng.uniform(-ro, ro))),
+            follower_offset=(float(rng.uniform(-ro, 0.0)), float(rng.uniform(-ro, ro))),
+            actuator_delay=float(rng.choice([0.0, 0.005, 0.01, 0.015, 0.02])),
+            seed=int(rng.integers(1 << 31)))
+
+    def _read(self, i: int) -> None:
+        w = self.worlds[i]
+        self.poses[i] = w.planar_poses()
+        self.payload_z[i] = w.data.qpos[w._payload_qadr + 2]
+        self.times[i] = w.time
+
+    def _reset_envs(self, local: np.ndarray) -> None:
+        for i in local:
+            self.worlds[i].reset(self._random_config(int(i)))
+            self._read(int(i))
+        for k, g in enumerate(self.groups):
+            sel = np.flatnonzero(np.isin(g, local))
+            if len(sel):
+                r = self.tasks[k].reset(self.poses[g], self.payload_z[g], env_ids=sel)
+                self.obs[g[sel]] = r.obs[sel]
+
+    def reset_all(self) -> np.ndarray:
+        self._reset_envs(np.arange(self.n))
+        return self._noisy(self.obs)
+
+    def _noisy(self, obs: np.ndarray) -> np.ndarray:
+        s = self.config.obs_noise
+        return obs + self.rng.normal(0.0, s, obs.shape) if s > 0 else obs.copy()
+
+    # -- stepping --------------------------------------------------------------------------
+    def step(self, actions: np.ndarray):
+        s = self.config.action_noise
+        noisy = actions + self.rng.normal(0.0, s, actions.shape) if s > 0 else actions
+        applied = np.clip(noisy, -ACTION_LIMITS, ACTION_LIMITS)
+        for i, w in enumerate(self.worlds):
+            w.step(applied[i])
+            self._read(i)
+        reward = np.zeros(self.n)
+        done = np.zeros(self.n, dtype=bool)
+        timeout = np.zeros(self.n, dtype=bool)
+        info = np.zeros((self.n, 4))  # success, dropped, off_path, bad_distance
+        for k, g in enumerate(self.groups):
+            # The task sees the clipped policy action (what it asked for, within limits).
+            r = self.tasks[k].evaluate(self.poses[g], self.payload_z[g], self.times[g],
+                                       np.clip(actions[g], -ACTION_LIMITS, ACTION_LIMITS))
+            self.obs[g] = r.obs
+            reward[g], done[g], timeout[g] = r.reward, r.done, r.timeout & ~(
+                r.dropped | r.off_path | r.bad_distance)
+            info[g] = np.stack([r.success, r.dropped, r.off_path, r.bad_distance], axis=1)
+        ended = np.flatnonzero(done)
+        if len(ended):
+            self._reset_envs(ended)
+        return self._noisy(self.obs), reward, done, timeout, info
+
+
+def _worker(conn, config: EnvConfig, env_ids) -> None:
+    batch = WorldBatch(config, env_ids)
+    while True:
+        cmd, arg = conn.recv()
+        if cmd == "step":
+            conn.send(batch.step(arg))
+        elif cmd == "reset":
+            conn.send(batch.reset_all())
+        elif cmd == "close":
+            conn.close()
+            return
+
+
+class VecPathEnv:
+    """All training worlds: in-process for one worker, else split over worker processes."""
+
+    def __init__(self, config: EnvConfig | None = None):
+        self.config = config or EnvConfig()
+        c = self.config
+        if c.num_envs < 1 or c.num_workers < 1:
+            raise ValueError("num_envs and num_workers must be >= 1")
+        self.num_envs = c.num_envs
+        self.num_obs, self.num_actions = OBS_DIM, ACT_DIM
+        slices = np.array_split(np.arange(c.num_envs), min(c.num_workers, c.num_envs))
+        self.slices = slices
+        self._local: WorldBatch | None = None
+        self._conns = []
+        self._procs = []
+        if len(slices) == 1:
+            self._local = WorldBatch(c, slices[0])
+        else:
+            ctx = mp.get_context("spawn")
+            for ids in slices:
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker, args=(child, c, ids), daemon=True)
+                p.start()
+                self._conns.append(parent)
+                self._procs.append(p)
+
+    def reset(self) -> np.ndarray:
+        if self._local:
+            return self._local.reset_all()
+        for conn in self._conns:
+            conn.send(("reset", None))
+        return np.concatenate([conn.recv() for conn in self._conns])
+
+    def step(self, actions: np.ndarray):
+        actions = np.asarray(actions, dtype=np.float64)
+        if self._local:
+            return self._local.step(actions)
+        for conn, ids in zip(self._conns, self.slices, strict=True):
+            conn.send(("step", actions[ids]))
+        parts = [conn.recv() for conn in self._conns]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+        self._conns, self._procs = [], []
+
+
+__all__ = ["EnvConfig", "VecPathEnv", "WorldBatch", "training_paths", "replace"]
