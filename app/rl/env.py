@@ -77,9 +77,11 @@ class WorldBatch:
                               time_limit=config.time_limit)
         self.path_objs = [P.Path(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
-        self.groups = [np.flatnonzero(self.path_of == k) for k in range(len(self.path_objs))]
+        # Worlds that share a path share one batched PathTask (paths without worlds: none).
+        groups = [(k, np.flatnonzero(self.path_of == k)) for k in range(len(self.path_objs))]
+        self.groups = [g for _, g in groups if len(g)]
         self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
-                      for k, g in enumerate(self.groups)]
+                      for k, g in groups if len(g)]
         self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
         self.obs = np.zeros((self.n, OBS_DIM))
         self.poses = np.zeros((self.n, 3, 3))

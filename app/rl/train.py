@@ -202,10 +202,18 @@ def config_dict(config: TrainConfig) -> dict:
 
 
 def export(runner: OnPolicyRunner, out_dir: Path) -> None:
-    """TorchScript (policy.pt: normaliser + MLP, deterministic) and ONNX (input ``obs``)."""
+    """TorchScript (policy.pt: normaliser + MLP, deterministic) and ONNX (input ``obs``,
+    1 x 17 float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
+    import onnx
+
     runner.export_policy_to_jit(str(out_dir), "policy.pt")
-    with contextlib.redirect_stdout(io.StringIO()):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         runner.export_policy_to_onnx(str(out_dir), "policy.onnx")
+    onnx_path = out_dir / "policy.onnx"
+    model = onnx.load(str(onnx_path))
+    onnx.save_model(model, str(onnx_path), save_as_external_data=False)
+    (out_dir / "policy.onnx.data").unlink(missing_ok=True)
+    onnx.checker.check_model(str(onnx_path))
 
 
 def main(argv: list[str]) -> int:

@@ -1,0 +1,46 @@
+"""``python -m app bench --train``: training env steps per second next to the physics limit.
+
+The limit is the raw ``mj_step`` rate of the same model (one core) divided by the physics
+steps per control period; the training env runs one worker process per core, so its ratio
+to the one-core limit can exceed one (``ratio_per_core`` divides by the workers).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from app.bench import physics_bench
+from app.rl.env import EnvConfig, VecPathEnv
+from app.sim.world import DECIMATION
+
+
+def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2) -> dict:
+    physics = physics_bench(seconds=min(seconds, 4.0))
+    env = VecPathEnv(EnvConfig(num_envs=num_envs, num_workers=workers))
+    try:
+        env.reset()
+        rng = np.random.default_rng(0)
+        base = np.array([0.4, 0.0, 0.4, 0.0, 0.0])
+        for _ in range(5):  # warm up
+            env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
+        steps, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
+            steps += num_envs
+        rate = steps / (time.perf_counter() - t0)
+    finally:
+        env.close()
+    limit = physics["raw_mj_step_per_s"] / DECIMATION
+    return {
+        "train_env_steps_per_s": round(rate, 1),
+        "physics_limit_env_steps_per_s": round(limit, 1),
+        "ratio": round(rate / limit, 3),
+        "ratio_per_core": round(rate / limit / workers, 3),
+        "num_envs": num_envs,
+        "workers": workers,
+        "cpu_count": os.cpu_count(),
+        "raw_mj_step_per_s": physics["raw_mj_step_per_s"],
+    }
