@@ -103,9 +103,14 @@ class RobotFirmware:
         shift = max(0.0, max(left, right) - LEG_ABS_MAX) - max(0.0, LEG_ABS_MIN - min(left, right))
         left = _clip(left - shift, LEG_ABS_MIN, LEG_ABS_MAX)
         right = _clip(right - shift, LEG_ABS_MIN, LEG_ABS_MAX)
+        # Integral action with anti-windup: the command never goes past what the joint
+        # limits allow (integrating into the hip limit at full height makes the leg bounce).
         k = c.leg_integral_gain
-        bl = self.bias[0] = _clip(self.bias[0] + k * (left - measured_left), -0.02, 0.02)
-        br = self.bias[1] = _clip(self.bias[1] + k * (right - measured_right), -0.02, 0.02)
+        bl = self.bias[0] = _clip(self.bias[0] + k * (left - measured_left),
+                                  max(-0.02, LEG_ABS_MIN - left), min(0.02, LEG_ABS_MAX - left))
+        br = self.bias[1] = _clip(self.bias[1] + k * (right - measured_right),
+                                  max(-0.02, LEG_ABS_MIN - right),
+                                  min(0.02, LEG_ABS_MAX - right))
         return (math.acos(_clip((left + bl) * _INV_2LINK, _COS_MIN, _COS_MAX)),
                 math.acos(_clip((right + br) * _INV_2LINK, _COS_MIN, _COS_MAX)))
 
