@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from app import paths as P
-from app.episode import Episode, sim_config_for
 from app.control.base import IdleController
+from app.episode import Episode, sim_config_for
 from app.sim.world import World
 from app.task import (
     ACT_DIM,

@@ -23,7 +23,7 @@ import numpy as np
 from app import paths as P
 from app.model import dimensions as D
 from app.sim.world import CONTROL_DT, SimConfig, World
-from app.task import ACTION_LIMITS, ACT_DIM, OBS_DIM, PathTask, TaskConfig
+from app.task import ACT_DIM, ACTION_LIMITS, OBS_DIM, PathTask, TaskConfig
 
 GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths.py", "paths/gradual_sine.csv"))
 
