@@ -24,6 +24,10 @@ import numpy as np
 
 from app import geometry
 from app.paths import Path
+from app.sim.world import ACTION_LIMITS, DROP_Z
+
+__all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "ACT_DIM", "PathTask", "TaskConfig",
+           "StepResult", "observation", "reward"]
 
 OBS_DIM = 17
 ACT_DIM = 5
@@ -35,11 +39,9 @@ OBS_NAMES = (
     "ego_follower_heading", "follower_x_in_ego", "follower_y_in_ego",
 )
 ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
-ACTION_LIMITS = np.array([0.5, 1.0, 0.5, 0.5, 1.0])
 
 DISTANCE_LIMITS = (0.5, 1.75)
 CTE_LIMIT = 0.5
-DROP_Z = 0.2
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
 SEARCH_WINDOW = 1.0  # m of arc length around the last nearest waypoint

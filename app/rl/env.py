@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -230,5 +230,3 @@ class VecPathEnv:
                 p.terminate()
         self._conns, self._procs = [], []
 
-
-__all__ = ["EnvConfig", "VecPathEnv", "WorldBatch", "training_paths", "replace"]

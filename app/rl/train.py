@@ -12,7 +12,6 @@ import argparse
 import contextlib
 import io
 import json
-import os
 import random
 import sys
 import time
@@ -26,7 +25,6 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from app.rl.env import EnvConfig, VecPathEnv
-from app.task import ACTION_LIMITS, ACTION_NAMES, OBS_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -239,6 +237,3 @@ def main(argv: list[str]) -> int:
     print(json.dumps(summary))
     return 0
 
-
-__all__ = ["ACTION_LIMITS", "ACTION_NAMES", "OBS_NAMES", "PPOConfig", "TrainConfig", "train",
-           "os"]

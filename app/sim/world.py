@@ -10,7 +10,7 @@ keep the robots' state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -145,10 +145,6 @@ class StepInfo:
     follower_twist: tuple[float, float]
     dropped_lateral: float
     physics_error: str | None = None
-
-
-class PhysicsError(RuntimeError):
-    pass
 
 
 def _quat_to_rpy(q) -> tuple[float, float, float]:
@@ -494,6 +490,3 @@ class World:
         for i in list(self.bumps):
             self.remove_bump(i)
 
-
-__all__ = ["World", "SimConfig", "WorldState", "StepInfo", "Bump", "CONTROL_DT",
-           "ACTION_LIMITS", "PhysicsError", "field"]
