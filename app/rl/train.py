@@ -25,6 +25,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from app.rl.env import EnvConfig, VecPathEnv
+from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,6 +80,9 @@ class TrainConfig:
     seed: int = 0
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    warm_start: bool = False  # behaviour-clone the baseline first (app/rl/imitation.py)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    critic_warmup: int = 0  # PPO iterations with the actor frozen (after a warm start)
 
 
 class RslVecEnv(VecEnv):
@@ -145,6 +149,15 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     runner = OnPolicyRunner(venv, config.ppo.runner_cfg(), str(log_dir), device="cpu")
     if resume is not None:
         runner.load(str(resume))
+    elif config.warm_start:
+        t0 = time.time()
+        obs, act = collect_demonstrations(config.env, config.imitation)
+        mse = fit_actor(runner.alg.actor, obs, act, config.imitation)
+        info = {"samples": len(obs), "mse": mse, "wall_s": time.time() - t0}
+        (log_dir / "imitation.json").write_text(json.dumps(info, indent=1))
+        print(f"warm start: {len(obs)} demonstrations, mse {mse:.5f}, "
+              f"{info['wall_s']:.0f} s", file=sys.stderr)
+        export(runner, log_dir / "warm_start")
     curve: list[dict] = []
     start = time.time()
     bar = tqdm(total=config.iterations, desc="train", file=sys.stderr, disable=not progress)
@@ -175,7 +188,22 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
 
     runner.logger.log = log
     try:
-        runner.learn(config.iterations)
+        warmup = min(config.critic_warmup, config.iterations) if resume is None else 0
+        if warmup:
+            # The critic starts from nothing: let it learn the warm-started policy's values
+            # before the policy gradient moves the actor.
+            actor_params = list(runner.alg.actor.parameters())
+            for p in actor_params:
+                p.requires_grad_(False)
+            runner.learn(warmup)
+            for p in actor_params:
+                p.requires_grad_(True)
+            runner.alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
+            for group in runner.alg.optimizer.param_groups:
+                group["lr"] = config.ppo.learning_rate
+            runner.current_learning_iteration += 1
+        if config.iterations - warmup:
+            runner.learn(config.iterations - warmup)
     finally:
         bar.close()
         log_file.close()
@@ -223,6 +251,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
     p.add_argument("--resume", help="checkpoint (.pt) to continue from")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--warm-start", action="store_true",
+                   help="behaviour-clone the baseline before PPO (see app/rl/imitation.py)")
+    p.add_argument("--demo-steps", type=int, default=ImitationConfig.steps,
+                   help="control steps per worker of baseline demonstrations")
+    p.add_argument("--critic-warmup", type=int, default=20,
+                   help="PPO iterations with the actor frozen after a warm start")
+    p.add_argument("--init-std", type=float, default=None,
+                   help="initial action std (default 0.25, 0.05 with --warm-start)")
     args = p.parse_args(argv)
     if args.iterations < 1 or args.num_envs < 1 or args.workers < 1:
         raise ValueError("--iterations, --num-envs and --workers must be >= 1")
@@ -230,9 +266,16 @@ def main(argv: list[str]) -> int:
     if resume is not None and not resume.is_file():
         raise ValueError(f"--resume: no checkpoint at {resume}")
     log_dir = Path(args.log_dir or ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S"))
+    init_std = args.init_std or (0.05 if args.warm_start else PPOConfig.init_std)
     config = TrainConfig(iterations=args.iterations, seed=args.seed,
                          env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers,
-                                       seed=args.seed))
+                                       seed=args.seed),
+                         ppo=PPOConfig(init_std=init_std), warm_start=args.warm_start,
+                         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed,
+                                                   workers=args.workers,
+                                                   envs_per_worker=max(
+                                                       1, args.num_envs // args.workers)),
+                         critic_warmup=args.critic_warmup if args.warm_start else 0)
     summary = train(config, log_dir, resume, progress=not args.no_progress)
     print(json.dumps(summary))
     return 0

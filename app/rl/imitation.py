@@ -1,0 +1,99 @@
+"""A warm start for PPO: behaviour cloning of the classical baseline, with noise injection.
+
+PPO from scratch at the paper's settings needs about 98 M samples (the paper's GPU run); two
+CPU cores give about 10 M in the time budget, and our from-scratch run plateaued (see the
+policy card). So the actor is first fitted to the baseline controller's actions on states
+from the randomised training env, where the executed action carries the env's action noise
+(DART-style noise injection widens the states it sees), and PPO with the paper's reward then
+fine-tunes it. The policy's inputs and outputs are exactly the paper's 17 and 5 numbers; the
+baseline is only the teacher.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.control.base import ControlInput
+from app.control.baseline import BaselineController
+from app.rl.env import EnvConfig, WorldBatch
+from app.task import ACTION_LIMITS
+
+
+@dataclass
+class ImitationConfig:
+    steps: int = 1500  # control steps per worker
+    envs_per_worker: int = 64
+    workers: int = 2
+    extra_action_noise: float = 0.05  # on top of the env's own action noise
+    epochs: int = 40
+    batch_size: int = 1024
+    learning_rate: float = 1e-3
+    seed: int = 0
+
+
+def _collect(config: EnvConfig, env_ids, steps: int, extra_noise: float, seed: int):
+    batch = WorldBatch(config, np.asarray(env_ids))
+    rng = np.random.default_rng(seed)
+    obs = batch.reset_all()
+    teachers = [BaselineController(batch.path_objs[batch.path_of[i]]) for i in range(batch.n)]
+    xs, ys = [], []
+    for _ in range(steps):
+        labels = np.stack([
+            teachers[i].act(ControlInput(batch.times[i], batch.poses[i], obs[i],
+                                         batch.path_objs[batch.path_of[i]]))
+            for i in range(batch.n)])
+        xs.append(obs.astype(np.float32))
+        ys.append(labels.astype(np.float32))
+        executed = np.clip(labels + rng.normal(0.0, extra_noise, labels.shape),
+                           -ACTION_LIMITS, ACTION_LIMITS)
+        obs, _, done, _, _ = batch.step(executed)
+        for i in np.flatnonzero(done):
+            teachers[i].reset()
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def collect_demonstrations(env: EnvConfig, cfg: ImitationConfig) -> tuple[np.ndarray, np.ndarray]:
+    ctx = mp.get_context("spawn")
+    jobs = [(env, np.arange(w * cfg.envs_per_worker, (w + 1) * cfg.envs_per_worker), cfg.steps,
+             cfg.extra_action_noise, cfg.seed + w) for w in range(cfg.workers)]
+    with ctx.Pool(cfg.workers) as pool:
+        parts = pool.starmap(_collect, jobs)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def fit_actor(actor, obs: np.ndarray, actions: np.ndarray, cfg: ImitationConfig) -> float:
+    """Fit an rsl_rl actor (MLPModel: obs normaliser + MLP) to (obs, action) pairs by MSE on
+    the mean action; returns the final mean squared error."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    x = torch.as_tensor(obs, dtype=torch.float32)
+    y = torch.as_tensor(actions, dtype=torch.float32)
+    norm = actor.obs_normalizer
+    if hasattr(norm, "_mean"):  # EmpiricalNormalization: set its statistics from the data
+        norm._mean.copy_(x.mean(0, keepdim=True))
+        norm._var.copy_(x.var(0, keepdim=True))
+        norm._std.copy_(torch.sqrt(norm._var + norm.eps))
+        norm.count.fill_(len(x))
+    opt = torch.optim.Adam(actor.mlp.parameters(), lr=cfg.learning_rate)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
+    n = len(x)
+    loss = torch.tensor(0.0)
+    for _ in range(cfg.epochs):
+        perm = torch.randperm(n)
+        for k in range(0, n, cfg.batch_size):
+            idx = perm[k:k + cfg.batch_size]
+            with torch.no_grad():
+                xn = norm(x[idx]) if hasattr(norm, "_mean") else x[idx]
+            pred = actor.mlp(xn)[:, : y.shape[1]]
+            loss = torch.nn.functional.mse_loss(pred, y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        sched.step()
+    with torch.no_grad():
+        xn = norm(x) if hasattr(norm, "_mean") else x
+        return float(torch.nn.functional.mse_loss(actor.mlp(xn)[:, : y.shape[1]], y))

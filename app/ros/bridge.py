@@ -1,0 +1,403 @@
+"""The ROS 1 bridge's three loops, each at 50 Hz on a :class:`RosNode`.
+
+- :func:`run_replay`: a recorded session's commands to the robots (/cmd_vel,
+  /cmd_vel_follower), paced by the wall clock.
+- :func:`run_live`: the paper's deployment loop: mocap poses -> PathTask observation ->
+  a controller (policy, baseline, or anything with ``act``, e.g. the browser's teleop) ->
+  the 5-vector -> body twists (the follower's through the SE(2) adjoint) -> the robots.
+- :func:`run_sim`: the simulator *as* the robots: it publishes the mocap poses on the real
+  topic names and drives the robots with whatever arrives on /cmd_vel and /cmd_vel_follower.
+
+Safety, in every loop: twists are clamped to :class:`~app.ros.safety.TwistLimits`; commands
+go to zero whenever a needed pose is older than the watchdog timeout (0.2 s) or was never
+seen, and the loop resumes when poses return; on exit, Ctrl-C (KeyboardInterrupt), SIGTERM
+or any error, zero twists are sent several times before the node shuts down. In sim mode
+the watchdog is on the commands instead: a robot whose command is older than 0.2 s stops.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from app import geometry
+from app.control.base import ControlInput, Controller
+from app.paths import Path
+from app.ros.env import import_ros, make_array, make_path, make_pose, make_twist, pose6_from_msg
+from app.ros.env import wait_for_master
+from app.ros.safety import WATCHDOG_TIMEOUT, TwistLimits, Watchdog
+from app.session import topics as T
+from app.task import ACTION_LIMITS, PathTask, TaskConfig
+
+RATE_HZ = 50.0
+STOP_REPEATS = 5
+
+
+def log(msg: str) -> None:
+    print(f"drive: {msg}", file=sys.stderr, flush=True)
+
+
+class Ticker:
+    """Absolute-deadline pacing: the average rate is exact even when a tick runs late."""
+
+    def __init__(self, rate: float = RATE_HZ, speed: float = 1.0):
+        self.period = 1.0 / (rate * speed)
+        self.next = time.monotonic()
+
+    def wait(self) -> None:
+        self.next += self.period
+        delay = self.next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -0.1:  # far behind (a stall): start afresh rather than burst
+            self.next = time.monotonic()
+
+
+class RosNode:
+    """One rospy node with the bridge's publishers and subscribers."""
+
+    def __init__(self, name: str = "diablo_pair", wait_master: float = 10.0, ros=None):
+        self.ros = ros or import_ros()
+        wait_for_master(self.ros, wait_master)
+        self.rospy = self.ros.rospy
+        self.rospy.init_node(name, anonymous=True, disable_signals=True)
+        self._pubs: dict[str, object] = {}
+        self.poses: dict[str, tuple] = {}  # topic -> (x, y, z, roll, pitch, yaw)
+        self.twists: dict[str, tuple[float, float]] = {}
+        self._subs = []
+
+    def publisher(self, topic: str, cls, latch: bool = False, queue: int = 10):
+        if topic not in self._pubs:
+            self._pubs[topic] = self.rospy.Publisher(topic, cls, queue_size=queue, latch=latch)
+        return self._pubs[topic]
+
+    def subscribe_poses(self, topics, watchdog: Watchdog | None = None) -> None:
+        for topic in topics:
+            def cb(msg, topic=topic):
+                self.poses[topic] = pose6_from_msg(msg)
+                if watchdog is not None:
+                    watchdog.feed(topic)
+            self._subs.append(self.rospy.Subscriber(topic, self.ros.PoseStamped, cb,
+                                                    queue_size=1))
+
+    def subscribe_twists(self, topics, watchdog: Watchdog | None = None) -> None:
+        for topic in topics:
+            def cb(msg, topic=topic):
+                self.twists[topic] = (msg.linear.x, msg.angular.z)
+                if watchdog is not None:
+                    watchdog.feed(topic)
+            self._subs.append(self.rospy.Subscriber(topic, self.ros.Twist, cb, queue_size=1))
+
+    def wait_subscribers(self, topics, timeout: float) -> list[str]:
+        """Wait until every topic has a subscriber; returns those still without one."""
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = [t for t in topics if self._pubs[t].get_num_connections() == 0]
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.05)
+
+    def shutdown(self, reason: str = "done") -> None:
+        try:
+            self.rospy.signal_shutdown(reason)
+        except Exception:  # noqa: BLE001 - shutting down anyway
+            pass
+
+
+class CommandOut:
+    """The two command publishers, through the limits; remembers what it sent last."""
+
+    def __init__(self, node: RosNode, limits: TwistLimits):
+        self.node = node
+        self.limits = limits
+        self.pub = {T.CMD_EGO: node.publisher(T.CMD_EGO, node.ros.Twist),
+                    T.CMD_FOLLOWER: node.publisher(T.CMD_FOLLOWER, node.ros.Twist)}
+        self.last = ((0.0, 0.0), (0.0, 0.0))
+
+    def send(self, ego, follower) -> tuple[tuple[float, float], tuple[float, float]]:
+        e = self.limits.clamp(*ego)
+        f = self.limits.clamp(*follower)
+        ros = self.node.ros
+        self.pub[T.CMD_EGO].publish(make_twist(ros, *e))
+        self.pub[T.CMD_FOLLOWER].publish(make_twist(ros, *f))
+        self.last = (e, f)
+        return e, f
+
+    def stop(self, repeats: int = STOP_REPEATS) -> None:
+        """Zero twists, several times 20 ms apart (a lost message must not leave a robot
+        moving), then a pause so the publisher threads deliver them."""
+        for _ in range(repeats):
+            try:
+                self.send((0.0, 0.0), (0.0, 0.0))
+            except Exception:  # noqa: BLE001 - keep trying the others
+                pass
+            time.sleep(0.02)
+        time.sleep(0.1)
+
+
+def _sigterm_as_interrupt() -> None:
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: the caller handles stopping
+        pass
+
+
+class _StaleReporter:
+    def __init__(self):
+        self.stopped = False
+
+    def update(self, stale: list[str]) -> bool:
+        """True while stopped; logs the change of state once."""
+        if stale and not self.stopped:
+            log(f"watchdog: no pose on {', '.join(stale)} for {WATCHDOG_TIMEOUT}s: "
+                f"robots stopped")
+        elif not stale and self.stopped:
+            log("watchdog: poses back, resuming")
+        self.stopped = bool(stale)
+        return self.stopped
+
+
+# ------------------------------------------------------------------------------- replay
+def run_replay(node: RosNode, session, *, limits: TwistLimits = TwistLimits(),
+               watchdog_timeout: float = WATCHDOG_TIMEOUT, use_watchdog: bool = True,
+               speed: float = 1.0, start: float = 0.0, end: float | None = None,
+               loop: bool = False, wait: float = 10.0,
+               should_stop: Callable[[], bool] = lambda: False) -> int:
+    """Publish the recorded commanded twists at 50 Hz (``speed`` x the recorded rate of
+    samples: at speed 2 every other sample). The timeline pauses while the watchdog has the
+    robots stopped. Returns 0 when the recording has been played."""
+    if len(session) == 0:
+        raise ValueError(f"{session.file}: the session has no samples to replay")
+    if not (math.isfinite(speed) and 0.05 <= speed <= 10.0):
+        raise ValueError(f"--speed: must be within 0.05..10, got {speed!r}")
+    out = CommandOut(node, limits)
+    robots = [T.POSE_EGO, T.POSE_FOLLOWER]
+    dog = Watchdog(robots, watchdog_timeout)
+    if use_watchdog:
+        node.subscribe_poses(robots, dog)
+    t = session.t
+    lo = int(np.searchsorted(t, start - 1e-9))
+    hi = len(t) if end is None else int(np.searchsorted(t, end + 1e-9, side="right"))
+    if lo >= hi:
+        raise ValueError(f"--start/--end: no samples between {start} and {end} s")
+    _sigterm_as_interrupt()
+    try:
+        missing = node.wait_subscribers([T.CMD_EGO, T.CMD_FOLLOWER], wait)
+        if missing:
+            log(f"nobody subscribes to {', '.join(missing)} yet; publishing anyway")
+        if use_watchdog:
+            _wait_poses(dog, wait, should_stop)
+        log(f"replaying {session.file.name}: samples {lo}..{hi - 1} "
+            f"({(hi - lo) / (RATE_HZ * speed):.1f} s)")
+        ticker = Ticker(RATE_HZ)
+        reporter = _StaleReporter()
+        pos = float(lo)
+        while not should_stop():
+            if use_watchdog and reporter.update(dog.stale()):
+                out.send((0.0, 0.0), (0.0, 0.0))
+            else:
+                i = int(pos)
+                out.send(session.cmd_ego[i], session.cmd_follower[i])
+                pos += speed
+                if pos >= hi:
+                    if not loop:
+                        break
+                    pos = float(lo)
+            ticker.wait()
+        return 0
+    finally:
+        out.stop()
+
+
+def _wait_poses(dog: Watchdog, wait: float, should_stop) -> None:
+    deadline = time.monotonic() + wait
+    while dog.stale():
+        if should_stop():
+            return
+        if time.monotonic() >= deadline:
+            raise RuntimeError(f"no mocap poses on {', '.join(dog.stale())} within {wait:.0f}"
+                               f" s (use --no-watchdog to replay without mocap)")
+        time.sleep(0.02)
+
+
+# --------------------------------------------------------------------------------- live
+def _planar(p6) -> list[float]:
+    return [p6[0], p6[1], p6[5]]
+
+
+def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: Path, *,
+             limits: TwistLimits = TwistLimits(), watchdog_timeout: float = WATCHDOG_TIMEOUT,
+             recorder=None, duration: float | None = None, wait: float = 10.0,
+             stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False) -> int:
+    """The deployment loop on real mocap poses. ``controller`` is a Controller, or a
+    function returning the current one (the browser's mode switch). Ends (robots stopped)
+    when the task ends (goal reached, payload off the path, robots too close or far,
+    payload dropped) unless ``stop_at_end`` is false, after ``duration`` s, or on Ctrl-C.
+    Returns 0 at the goal or after ``duration``, 3 when the task failed."""
+    get = controller if callable(controller) and not isinstance(controller, Controller) \
+        else (lambda: controller)
+    out = CommandOut(node, limits)
+    dog = Watchdog(T.POSE_TOPICS, watchdog_timeout)
+    node.subscribe_poses(T.POSE_TOPICS, dog)
+    pub_action = node.publisher(T.ACTION, node.ros.Float32MultiArray)
+    pub_errors = node.publisher(T.ERRORS, node.ros.Float32MultiArray)
+    node.publisher(T.PATH, node.ros.Path, latch=True).publish(make_path(node.ros, path.points))
+    task = PathTask(path, 1, TaskConfig(time_limit=math.inf))
+    _sigterm_as_interrupt()
+    ctrl = get()
+    if recorder is not None:
+        recorder.begin(path=path, controller=ctrl.name,
+                       extra={"mode": "drive-live", "limits": [limits.max_forward,
+                                                               limits.max_yaw]})
+    status = 0
+    try:
+        _wait_poses(dog, wait, should_stop)
+        log(f"live: {ctrl.name} on {path.source}; Ctrl-C stops the robots")
+        ctrl.reset()
+        ticker = Ticker(RATE_HZ)
+        reporter = _StaleReporter()
+        result = None
+        action = np.zeros(5)
+        t = 0.0
+        while not should_stop():
+            if reporter.update(dog.stale()):
+                out.send((0.0, 0.0), (0.0, 0.0))
+                ticker.wait()
+                continue
+            current = get()
+            if current is not ctrl:
+                ctrl = current
+                ctrl.reset()
+                log(f"live: controller -> {ctrl.name}")
+                if recorder is not None:
+                    recorder.event("mode", controller=ctrl.name)
+            p6 = {k: node.poses[k] for k in T.POSE_TOPICS}
+            poses = np.array([_planar(p6[k]) for k in T.POSE_TOPICS])
+            z = np.array([p6[T.POSE_BOX][2]])
+            if result is None:
+                result = task.reset(poses[None], z)
+            else:
+                result = task.evaluate(poses[None], z, np.array([t]), action[None])
+            if stop_at_end and bool(result.done[0]):
+                why = ("goal reached" if result.success[0] else
+                       "payload off the path" if result.off_path[0] else
+                       "robot distance out of range" if result.bad_distance[0] else
+                       "payload dropped")
+                log(f"live: task ended ({why}); robots stopped")
+                status = 0 if result.success[0] else 3
+                break
+            raw = ctrl.act(ControlInput(t, poses, result.obs[0], path))
+            action = np.clip(np.nan_to_num(np.asarray(raw, float).reshape(5)),
+                             -ACTION_LIMITS, ACTION_LIMITS)
+            bvx, bvy, bw = geometry.follower_body_twist_scalar(poses[0], poses[1], action[2:])
+            e, f = out.send((action[0], action[1]), (bvx, bw))
+            pub_action.publish(make_array(node.ros, T.ACTION_FIELDS, action))
+            r = result
+            errs = [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
+                    float(r.geo_he[0])]
+            pub_errors.publish(make_array(node.ros, T.ERROR_FIELDS,
+                                          [*errs, int(r.nearest[0]), float(r.progress[0])]))
+            t += 1.0 / RATE_HZ
+            if recorder is not None:
+                recorder.record(t=t, action=action, cmd_ego=e, cmd_follower=f,
+                                ego=p6[T.POSE_EGO], follower=p6[T.POSE_FOLLOWER],
+                                payload=p6[T.POSE_BOX], errors=errs, lateral=bvy,
+                                nearest=int(r.nearest[0]), progress=float(r.progress[0]),
+                                obs=r.obs[0], dropped=bool(r.dropped[0]))
+            if duration is not None and t >= duration - 1e-9:
+                break
+            ticker.wait()
+        return status
+    finally:
+        out.stop()
+
+
+# ---------------------------------------------------------------------------------- sim
+def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = TwistLimits(),
+            cmd_timeout: float = WATCHDOG_TIMEOUT, recorder=None,
+            duration: float | None = None, realtime: float = 1.0,
+            should_stop: Callable[[], bool] = lambda: False) -> int:
+    """The simulator as the robots: publish mocap poses (and errors) at 50 Hz of wall time
+    (``realtime`` x), step the world with the latest twists from /cmd_vel and
+    /cmd_vel_follower; a robot whose command is older than ``cmd_timeout`` gets zero."""
+    if not (math.isfinite(realtime) and 0.1 <= realtime <= 10.0):
+        raise ValueError(f"--realtime: must be within 0.1..10, got {realtime!r}")
+    ros = node.ros
+    dog = Watchdog([T.CMD_EGO, T.CMD_FOLLOWER], cmd_timeout)
+    node.subscribe_twists([T.CMD_EGO, T.CMD_FOLLOWER], dog)
+    pubs = {k: node.publisher(k, ros.PoseStamped) for k in T.POSE_TOPICS}
+    pub_errors = node.publisher(T.ERRORS, ros.Float32MultiArray)
+    node.publisher(T.PATH, ros.Path, latch=True).publish(make_path(ros, path.points))
+    task = PathTask(path, 1, TaskConfig(time_limit=math.inf))
+    s = world.state()
+    result = task.reset(world.planar_poses()[None], np.array([s.payload[2]]))
+    if recorder is not None:
+        from dataclasses import asdict
+
+        recorder.begin(config=world.config, path=path, controller="ros",
+                       bumps=[{"id": i, **asdict(b)} for i, b in sorted(world.bumps.items())],
+                       leg=[fw.leg_target for fw in world.firmware],
+                       extra={"mode": "drive-sim", "lowlevel": asdict(world.lowlevel_config)})
+    _sigterm_as_interrupt()
+
+    def publish(state) -> None:
+        stamp = ros.rospy.Time.now()
+        for topic, pose in zip(T.POSE_TOPICS, (state.ego, state.follower, state.payload),
+                               strict=True):
+            pubs[topic].publish(make_pose(ros, pose, stamp))
+
+    log(f"sim: publishing mocap poses, obeying {T.CMD_EGO} and {T.CMD_FOLLOWER} "
+        f"(timeout {cmd_timeout}s); Ctrl-C quits")
+    publish(s)
+    ticker = Ticker(RATE_HZ, realtime)
+    k = 0
+    while not should_stop():
+        now = time.monotonic()
+        e = limits.clamp(*node.twists.get(T.CMD_EGO, (0.0, 0.0))) \
+            if dog.age(T.CMD_EGO, now) <= cmd_timeout else (0.0, 0.0)
+        f = limits.clamp(*node.twists.get(T.CMD_FOLLOWER, (0.0, 0.0))) \
+            if dog.age(T.CMD_FOLLOWER, now) <= cmd_timeout else (0.0, 0.0)
+        pre = world.planar_poses()
+        info = world.step(ego_twist=e, follower_twist=f)
+        if info.physics_error:
+            log(f"sim: physics error ({info.physics_error}); resetting the world")
+            world.reset()
+            task.reset(world.planar_poses()[None], np.array([world.state().payload[2]]))
+        s = world.state()
+        k += 1
+        rel = geometry.relative_twist(geometry.relative(pre[0], pre[1]),
+                                      np.array([f[0], 0.0, f[1]]))
+        action = np.array([e[0], e[1], rel[0], rel[1], rel[2]])
+        result = task.evaluate(world.planar_poses()[None], np.array([s.payload[2]]),
+                               np.array([s.time]), np.clip(action, -ACTION_LIMITS,
+                                                           ACTION_LIMITS)[None])
+        publish(s)
+        r = result
+        errs = [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
+                float(r.geo_he[0])]
+        pub_errors.publish(make_array(ros, T.ERROR_FIELDS,
+                                      [*errs, int(r.nearest[0]), float(r.progress[0])]))
+        if recorder is not None:
+            recorder.record(t=k / RATE_HZ, sim_t=s.time, action=action, cmd_ego=e,
+                            cmd_follower=f,
+                            exec_ego=info.ego_twist, exec_follower=info.follower_twist,
+                            ego=s.ego, follower=s.follower, payload=s.payload,
+                            errors=errs, nearest=int(r.nearest[0]),
+                            progress=float(r.progress[0]), obs=r.obs[0],
+                            leg=[fw.leg_target for fw in world.firmware],
+                            dropped=s.dropped)
+        if duration is not None and k / RATE_HZ >= duration - 1e-9:
+            break
+        ticker.wait()
+    return 0
+
+
+__all__ = ["RosNode", "CommandOut", "Ticker", "run_replay", "run_live", "run_sim",
+           "wait_for_master"]

@@ -1,0 +1,567 @@
+"""The GUI of one browser client (per-client viser GUI, so each can show its own lock state).
+
+Every callback goes through :class:`~app.ui.actions.Actions`, which checks on the server
+that the client holds the control lock: a client without it sees its controls disabled,
+and anything it sends anyway is refused and its widget put back. Widgets follow the shared
+state through :meth:`ClientPanel.sync` (called by the UI thread), which writes a value only
+when the simulation's value changed, so it never fights a user mid-drag.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.model import dimensions as D
+from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
+from app.ui.clients import NotInControl
+from app.ui.drawing import SPACINGS
+from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
+
+PLOT_SECONDS = 30.0
+PLOT_POINTS = 300
+PLOT_PERIOD = 0.25  # s between plot updates
+TEXT_PERIOD = 0.2  # s between text updates
+NOTIFY_GAP = 2.0  # s between two "take control" reminders
+
+# Keyboard: hold to drive (auto-repeat refreshes the 0.5 s timeout).
+KEYS: dict[str, tuple[float, float, str]] = {
+    "W": (1.0, 0.0, "forward"), "arrowup": (1.0, 0.0, "forward"),
+    "S": (-1.0, 0.0, "backward"), "arrowdown": (-1.0, 0.0, "backward"),
+    "A": (0.0, 1.0, "turn left"), "arrowleft": (0.0, 1.0, "turn left"),
+    "D": (0.0, -1.0, "turn right"), "arrowright": (0.0, -1.0, "turn right"),
+    "Q": (1.0, 0.6, "forward left"), "E": (1.0, -0.6, "forward right"),
+}
+PAD = {"↖": (1.0, 0.6), "▲": (1.0, 0.0), "↗": (1.0, -0.6),
+       "◀": (0.0, 1.0), "▼": (-1.0, 0.0), "▶": (0.0, -1.0)}
+RUN_BUTTONS = ("Play", "Pause", "Step", "Reset")
+FOLLOWER_LABELS = {"formation": "keep formation", "relative": "own relative twist"}
+HANDLE_RANGE = 0.4  # m of drag for a full stick
+
+
+def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}{unit}"
+
+
+class ClientPanel:
+    """The controls and read-outs of one client."""
+
+    def __init__(self, client: viser.ClientHandle, actions: Actions, app: Any = None):
+        self.client = client
+        self.cid = client.client_id
+        self.actions = actions
+        self.app = app
+        self._written: dict[str, Any] = {}
+        self._controls: list[Any] = []  # disabled unless this client has control
+        self._last_notify = 0.0
+        self._text_t = 0.0
+        self._plot_t = 0.0
+        self._follow = False
+        self._follow_prev: np.ndarray | None = None
+        self._owner_state: bool | None = None
+        self._policy_error: object = object()
+        self._click_registered = False
+        self._closed = False
+        gui = client.gui
+        gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
+        gui.set_panel_label("Diablo pair")
+        self._build(gui)
+        self._build_metrics(gui)
+        self._build_keys(gui)
+
+    # ------------------------------------------------------------------ helpers
+    def _ctl(self, handle):
+        self._controls.append(handle)
+        return handle
+
+    def notify(self, title: str, body: str, color: str = "red") -> None:
+        try:
+            self.client.add_notification(title, body, color=color, auto_close_seconds=5.0)
+        except Exception:  # the client may be gone
+            pass
+
+    def _guard(self, fn: Callable[..., Any], keys: tuple[str, ...] = ()) -> Callable:
+        """Wrap a callback: ignore server-side writes, refuse non-owners, report errors;
+        on a refusal the widgets named in ``keys`` are put back to the shared state."""
+
+        def wrapped(event) -> None:
+            cid = getattr(event, "client_id", None)
+            if cid is None:  # our own sync wrote the value
+                return
+            try:
+                fn(cid, event)
+            except NotInControl as exc:
+                now = time.monotonic()
+                if now - self._last_notify > NOTIFY_GAP:
+                    self._last_notify = now
+                    self.notify("Watching only", str(exc), color="yellow")
+                self._revert(keys)
+            except (UserError, ValueError) as exc:
+                self.notify("Not done", str(exc))
+                self._revert(keys)
+            except Exception as exc:  # never let a callback take the app down
+                self.notify("Error", f"{type(exc).__name__}: {exc}")
+                self._revert(keys)
+
+        return wrapped
+
+    def _revert(self, keys) -> None:
+        for k in keys:
+            self._written.pop(k, None)
+        if keys and self.app is not None:
+            self.sync(self.actions.runner.snapshot, force=True)
+
+    # ------------------------------------------------------------------ build
+    def _build(self, gui) -> None:
+        a = self.actions
+        self.lock_md = gui.add_markdown("")
+        self.take_btn = gui.add_button("Take control", color="orange", icon=viser.Icon.HAND_STOP)
+        self.take_btn.on_click(self._guard(lambda cid, e: self._take(cid)))
+        self.status_md = gui.add_markdown("")
+        self.stop_btn = self._ctl(gui.add_button("STOP", color="red",
+                                                 icon=viser.Icon.PLAYER_STOP,
+                                                 hint="Zero every command (Space)"))
+        self.stop_btn.on_click(self._guard(lambda cid, e: a.stop(cid)))
+        tabs = gui.add_tab_group()
+
+        with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
+            self.run_group = self._ctl(gui.add_button_group("Run", RUN_BUTTONS))
+            self.run_group.on_click(self._guard(self._on_run))
+            self.speed = self._ctl(gui.add_slider(
+                "Speed (x real time)", 0.25, 4.0, 0.25, 1.0,
+                marks=((0.25, "¼"), (1.0, "1"), (2.0, "2"), (4.0, "4"))))
+            self.speed.on_update(self._guard(
+                lambda cid, e: a.set_speed(cid, e.target.value), ("speed",)))
+            gui.add_markdown("**Controller**")
+            self.mode_btns: dict[str, viser.GuiButtonHandle] = {}
+            for mode in MODES:
+                hint = {"external": f"External controller over ROS: {EXTERNAL_REASON}",
+                        "policy": "The trained PPO policy",
+                        "baseline": "Pure pursuit for each robot + spacing control",
+                        "manual": "Drive the ego with the keyboard, the pad or the handle",
+                        "idle": "Zero commands"}[mode]
+                label = MODE_LABELS[mode] + (f" ({EXTERNAL_REASON})" if mode == "external"
+                                             else "")
+                b = gui.add_button(label, hint=hint, disabled=(mode == "external"))
+                b.on_click(self._guard(lambda cid, e, m=mode: a.set_mode(cid, m)))
+                self.mode_btns[mode] = b
+                if mode != "external":
+                    self._controls.append(b)
+            self.policy_md = gui.add_markdown("")
+            self.follow = gui.add_checkbox("Camera follows the payload", False)
+            self.follow.on_update(self._on_follow)
+            self.top_view = gui.add_button("Top view", icon=viser.Icon.CAMERA)
+            self.top_view.on_click(lambda e: self.view_top())
+
+        with tabs.add_tab("Drive", viser.Icon.STEERING_WHEEL):
+            gui.add_markdown(
+                "Hold **W A S D** / arrow keys (**Q E**: forward-left/right, **Space**: STOP), "
+                "or drag the orange ball above the ego robot; release to stop. Each pad press "
+                "drives for 0.5 s. Switches to Manual mode.")
+            self.pad1 = self._ctl(gui.add_button_group("Pad", ("↖", "▲", "↗")))
+            self.pad2 = self._ctl(gui.add_button_group(" ", ("◀", "▼", "▶")))
+            for pad in (self.pad1, self.pad2):
+                pad.on_click(self._guard(self._on_pad))
+            self.max_v = self._ctl(gui.add_slider("Max speed (m/s)", 0.05, 0.5, 0.05, 0.3))
+            self.max_w = self._ctl(gui.add_slider("Max turn (rad/s)", 0.1, 1.0, 0.05, 0.6))
+            self.max_v.on_update(self._guard(
+                lambda cid, e: a.set_teleop_limits(cid, max_v=e.target.value), ("max_v",)))
+            self.max_w.on_update(self._guard(
+                lambda cid, e: a.set_teleop_limits(cid, max_w=e.target.value), ("max_w",)))
+            self.scale = self._ctl(gui.add_button_group("Speed steps", ("25%", "50%", "100%")))
+            self.scale.on_click(self._guard(self._on_scale))
+            self.follower_mode = self._ctl(gui.add_dropdown(
+                "Follower", tuple(FOLLOWER_LABELS.values()),
+                initial_value=FOLLOWER_LABELS["formation"]))
+            self.follower_mode.on_update(self._guard(self._on_follower_mode, ("follower_mode",)))
+            self.rel = [
+                self._ctl(gui.add_slider("Follower v_fx (m/s)", -0.5, 0.5, 0.05, 0.0)),
+                self._ctl(gui.add_slider("Follower v_fy (m/s)", -0.5, 0.5, 0.05, 0.0)),
+                self._ctl(gui.add_slider("Follower w_f (rad/s)", -1.0, 1.0, 0.05, 0.0)),
+            ]
+            for s in self.rel:
+                s.on_update(self._guard(self._on_relative, ("rel0", "rel1", "rel2")))
+            self.cmd_md = gui.add_markdown("")
+
+        with tabs.add_tab("Path", viser.Icon.ROUTE):
+            self.path_md = gui.add_markdown("")
+            names = a.list_paths() or ["(none)"]
+            self.path_dd = self._ctl(gui.add_dropdown("Path file", names))
+            self.load_btn = self._ctl(gui.add_button("Load path"))
+            self.load_btn.on_click(self._guard(
+                lambda cid, e: a.load_path(cid, self.path_dd.value)))
+            self.upload = self._ctl(gui.add_upload_button("Upload CSV (x,y)", mime_type=".csv"))
+            self.upload.on_upload(self._guard(self._on_upload))
+            self.place_btn = self._ctl(gui.add_button("Place robots at path start"))
+            self.place_btn.on_click(self._guard(lambda cid, e: a.place_at_start(cid)))
+            gui.add_markdown("**Draw** (click the ground to add corners)")
+            self.draw_btn = self._ctl(gui.add_button("Draw", icon=viser.Icon.PENCIL))
+            self.draw_btn.on_click(self._guard(lambda cid, e: self._draw_start(cid)))
+            self.draw_group = self._ctl(gui.add_button_group(
+                "Drawing", ("Finish", "Undo", "Clear", "Cancel")))
+            self.draw_group.on_click(self._guard(self._on_draw))
+            self.spacing = self._ctl(gui.add_dropdown("Waypoints", tuple(SPACINGS)))
+            self.draw_md = gui.add_markdown("")
+            self.save_name = self._ctl(gui.add_text("Save as", "my_path"))
+            self.save_btn = self._ctl(gui.add_button("Save current path to paths/"))
+            self.save_btn.on_click(self._guard(self._on_save))
+
+        with tabs.add_tab("Disturb", viser.Icon.BOLT):
+            self.bump_h = self._ctl(gui.add_slider("Bump height (cm)", 1.0, 5.0, 0.5, 3.0))
+            self.bump_h.on_update(self._guard(
+                lambda cid, e: a.set_bump_height(cid, e.target.value), ("bump_h",)))
+            self.bump_group = self._ctl(gui.add_button_group(
+                "Add bump", ("On path ahead", "At next click")))
+            self.bump_group.on_click(self._guard(self._on_bump))
+            self.bump_dd = self._ctl(gui.add_dropdown("Bumps", ("(none)",)))
+            self.bump_rm = self._ctl(gui.add_button_group("Remove", ("Remove", "Clear all")))
+            self.bump_rm.on_click(self._guard(self._on_bump_remove))
+            self.ground_mu = self._ctl(gui.add_slider("Ground friction", 0.05, 2.0, 0.05, 0.8))
+            self.ground_mu.on_update(self._guard(
+                lambda cid, e: a.set_ground_friction(cid, e.target.value), ("ground_mu",)))
+            self.payload_mu = self._ctl(gui.add_slider("Payload friction", 0.05, 2.0, 0.05, 0.6))
+            self.payload_mu.on_update(self._guard(
+                lambda cid, e: a.set_payload_friction(cid, e.target.value), ("payload_mu",)))
+            self.payload_dd = self._ctl(gui.add_dropdown("Payload", ("S1", "S2", "custom")))
+            self.payload_size = self._ctl(gui.add_vector3(
+                "Size (m)", (1.75, 0.14, 0.06), min=(0.1, 0.02, 0.01), max=(3.0, 1.0, 0.5),
+                step=0.01))
+            self.payload_mass = self._ctl(gui.add_number("Mass (kg)", 1.8, min=0.1, max=20.0,
+                                                         step=0.05))
+            self.payload_btn = self._ctl(gui.add_button("Apply payload"))
+            self.payload_btn.on_click(self._guard(self._on_payload, ("payload",)))
+            self.leg_both = self._ctl(gui.add_button_group("Leg height, both",
+                                                           ("max 0.27", "mid 0.14")))
+            self.leg_both.on_click(self._guard(self._on_leg_both))
+            self.leg_ego = self._ctl(gui.add_slider("Ego leg (m)", D.LEG_RANGE[0],
+                                                    D.LEG_RANGE[1], 0.01, D.LEG_MAX))
+            self.leg_fol = self._ctl(gui.add_slider("Follower leg (m)", D.LEG_RANGE[0],
+                                                    D.LEG_RANGE[1], 0.01, D.LEG_MAX))
+            self.leg_ego.on_update(self._guard(
+                lambda cid, e: a.set_leg_height(cid, e.target.value, "ego"), ("leg_ego",)))
+            self.leg_fol.on_update(self._guard(
+                lambda cid, e: a.set_leg_height(cid, e.target.value, "follower"),
+                ("leg_fol",)))
+            self.noise = self._ctl(gui.add_checkbox("Observation + action noise (σ 0.05)",
+                                                    False))
+            self.noise.on_update(self._guard(
+                lambda cid, e: a.set_noise(cid, e.target.value), ("noise",)))
+            gui.add_markdown("Drag the payload with the mouse to push it (a spring).")
+
+    def _build_metrics(self, gui) -> None:
+        panel = gui.add_panel()
+        empty = (np.zeros(0), np.zeros(0), np.zeros(0))
+        with panel.add_tab("Tracking", viser.Icon.CHART_LINE):
+            self.metrics_md = gui.add_markdown("")
+            series = (
+                viser.uplot.Series(label="t (s)"),
+                viser.uplot.Series(label="paper", stroke="#2a6fdb", width=2),
+                viser.uplot.Series(label="geometric", stroke="#e8743b", width=2),
+            )
+            scales = {"x": {"time": False}}
+            self.cte_plot = gui.add_uplot(empty, series, title="Cross-track error (m)",
+                                          aspect=2.0, scales=scales)
+            self.he_plot = gui.add_uplot(empty, series, title="Heading error (rad)", aspect=2.0,
+                                         scales=scales)
+        panel.dock_left()
+        panel.set_width(360)
+        self.metrics_panel = panel
+
+    def _build_keys(self, gui) -> None:
+        a = self.actions
+        for key, (f, t, label) in KEYS.items():
+            cmd = gui.add_command(f"Drive {label}", hotkey=key,
+                                  description="hold to drive (0.5 s timeout)")
+            cmd.on_trigger(self._guard(lambda cid, e, f=f, t=t: self._drive(cid, f, t)))
+        stop = gui.add_command("STOP", hotkey="space", description="zero every command")
+        stop.on_trigger(self._guard(lambda cid, e: a.stop(cid)))
+
+    # ------------------------------------------------------------------ callbacks
+    def _take(self, cid: int) -> None:
+        self.actions.take_control(cid)
+
+    def _drive(self, cid: int, forward: float, turn: float, hold: bool = False) -> None:
+        snap = self.actions.runner.snapshot
+        if snap.mode != "manual":
+            self.actions.set_mode(cid, "manual")
+        if not snap.running and not snap.dropped:
+            self.actions.play(cid)
+        self.actions.drive(cid, forward, turn, hold)
+
+    def _on_run(self, cid: int, event) -> None:
+        a = self.actions
+        v = event.target.value
+        {"Play": a.play, "Pause": a.pause, "Step": a.step, "Reset": a.reset}[v](cid)
+
+    def _on_pad(self, cid: int, event) -> None:
+        f, t = PAD[event.target.value]
+        self._drive(cid, f, t)
+
+    def _on_scale(self, cid: int, event) -> None:
+        k = {"25%": 0.25, "50%": 0.5, "100%": 1.0}[event.target.value]
+        self.actions.set_teleop_limits(cid, 0.5 * k, 1.0 * k)
+
+    def _on_follower_mode(self, cid: int, event) -> None:
+        mode = {v: k for k, v in FOLLOWER_LABELS.items()}.get(event.target.value)
+        if mode is None:
+            raise UserError(f"follower: unknown mode {event.target.value!r}")
+        self.actions.set_follower(cid, mode=mode)
+
+    def _on_relative(self, cid: int, event) -> None:
+        self.actions.set_follower(cid, relative=[s.value for s in self.rel])
+
+    def _on_upload(self, cid: int, event) -> None:
+        f = event.target.value
+        path = self.actions.upload_path(cid, f.name, f.content)
+        self.notify("Path loaded", f"{path.source}: {len(path)} waypoints, "
+                    f"{path.length:.2f} m", color="green")
+
+    def _draw_start(self, cid: int) -> None:
+        self.actions.draw_start(cid)
+        if self.app is not None:
+            self.app.enable_clicks(self.cid, True)
+        self.view_top()
+
+    def _on_draw(self, cid: int, event) -> None:
+        a = self.actions
+        v = event.target.value
+        if v == "Finish":
+            path = a.draw_finish(cid, self.spacing.value)
+            self.notify("Path ready", f"{len(path)} waypoints, {path.length:.2f} m: press Play",
+                        color="green")
+        elif v == "Undo":
+            a.draw_undo(cid)
+        elif v == "Clear":
+            a.draw_clear(cid)
+        elif v == "Cancel":
+            a.draw_cancel(cid)
+
+    def _on_save(self, cid: int, event) -> None:
+        target = self.actions.save_path(cid, self.save_name.value)
+        self.path_dd.options = self.actions.list_paths() or ["(none)"]
+        self.notify("Saved", str(target), color="green")
+
+    def _on_bump(self, cid: int, event) -> None:
+        if event.target.value == "On path ahead":
+            self.actions.bump_ahead(cid)
+        else:
+            self.actions.arm_bump_click(cid)
+            if self.app is not None:
+                self.app.enable_clicks(self.cid, True)
+            self.notify("Click the ground", "the bump goes where you click", color="blue")
+
+    def _on_bump_remove(self, cid: int, event) -> None:
+        if event.target.value == "Clear all":
+            self.actions.clear_bumps(cid)
+        else:
+            self.actions.remove_bump(cid, bump_id_from_label(self.bump_dd.value))
+
+    def _on_payload(self, cid: int, event) -> None:
+        self.actions.set_payload(cid, self.payload_dd.value, self.payload_size.value,
+                                 self.payload_mass.value)
+
+    def _on_leg_both(self, cid: int, event) -> None:
+        self.actions.set_leg_height(cid, "max" if event.target.value.startswith("max")
+                                    else "mid", "both")
+
+    def _on_follow(self, event) -> None:
+        self._follow = bool(self.follow.value)
+        self._follow_prev = None
+
+    def on_click(self, event) -> None:
+        """A scene click from this client: a drawing corner or a bump."""
+        a = self.actions
+
+        def handle(cid: int, ev) -> None:
+            if a.place_bump_armed == cid:
+                a.bump_click(cid, ev.ray_origin, ev.ray_direction)
+            elif a.drawer.active and a.drawer.owner == cid:
+                a.draw_click(cid, ev.ray_origin, ev.ray_direction)
+
+        self._guard(handle)(event)
+        if self.app is not None and a.place_bump_armed != self.cid and not (
+                a.drawer.active and a.drawer.owner == self.cid):
+            self.app.enable_clicks(self.cid, False)
+
+    # ------------------------------------------------------------------ camera
+    def view_top(self, centre=None, height: float | None = None) -> None:
+        """Look straight down at the path (or ``centre``)."""
+        snap = self.actions.runner.snapshot
+        pts = snap.path.points
+        if centre is None:
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            centre = (lo + hi) / 2
+            extent = max(hi[0] - lo[0], hi[1] - lo[1], 3.0)
+            height = height or extent * 0.9
+        cam = self.client.camera
+        cam.position = (float(centre[0]), float(centre[1]) - 1e-3, float(height or 8.0))
+        cam.look_at = (float(centre[0]), float(centre[1]), 0.0)
+
+    def _sync_camera(self, snap: Snapshot) -> None:
+        if not self._follow:
+            return
+        p = snap.payload_pos
+        if self._follow_prev is not None and np.linalg.norm(p - self._follow_prev) < 0.005:
+            return
+        cam = self.client.camera
+        offset = np.asarray(cam.position) - np.asarray(cam.look_at)
+        if not np.isfinite(offset).all() or np.linalg.norm(offset) < 1e-6:
+            offset = np.array([-2.5, -2.5, 2.0])
+        target = np.array([p[0], p[1], 0.3])
+        cam.position = target + offset
+        cam.look_at = target
+        self._follow_prev = p.copy()
+
+    # ------------------------------------------------------------------ sync
+    def _set(self, key: str, handle, value) -> None:
+        if self._written.get(key, object()) == value:
+            return
+        self._written[key] = value
+        handle.value = value
+
+    def set_owner(self, is_owner: bool, owner: int | None) -> None:
+        if self._owner_state != is_owner:
+            self._owner_state = is_owner
+            for h in self._controls:
+                h.disabled = not is_owner
+            self.take_btn.visible = not is_owner
+        text = ("**You have control.**" if is_owner else
+                ("**Watching.** Client %s has control: press *Take control* to drive."
+                 % owner if owner is not None else "**Watching.** Nobody has control."))
+        if self._written.get("lock_md") != text:
+            self._written["lock_md"] = text
+            self.lock_md.content = text
+
+    def sync(self, snap: Snapshot, force: bool = False, history: np.ndarray | None = None
+             ) -> None:
+        if self._closed:
+            return
+        now = time.monotonic()
+        self._sync_camera(snap)
+        lock = self.actions.lock
+        self.set_owner(lock.is_owner(self.cid), lock.owner)
+        if not force and now - self._text_t < TEXT_PERIOD:
+            return
+        self._text_t = now
+        self._set("speed", self.speed, float(snap.speed))
+        self._set("max_v", self.max_v, round(float(snap.teleop_max[0]), 3))
+        self._set("max_w", self.max_w, round(float(snap.teleop_max[1]), 3))
+        self._set("follower_mode", self.follower_mode, FOLLOWER_LABELS[snap.follower_mode])
+        for i, s in enumerate(self.rel):
+            self._set(f"rel{i}", s, round(float(snap.relative_twist[i]), 3))
+        for s in self.rel:
+            s.visible = snap.follower_mode == "relative"
+        self._set("ground_mu", self.ground_mu, round(float(snap.ground_friction), 3))
+        self._set("payload_mu", self.payload_mu, round(float(snap.payload_friction), 3))
+        self._set("leg_ego", self.leg_ego, round(float(snap.leg_targets[0]), 3))
+        self._set("leg_fol", self.leg_fol, round(float(snap.leg_targets[1]), 3))
+        self._set("noise", self.noise, bool(snap.noise))
+        self._set("bump_h", self.bump_h, round(100 * self.actions.bump_height, 2))
+        payload_key = (snap.payload_name, snap.payload_size, snap.payload_mass)
+        if self._written.get("payload") != payload_key:
+            self._written["payload"] = payload_key
+            self.payload_dd.value = snap.payload_name if snap.payload_name in (
+                "S1", "S2") else "custom"
+            self.payload_size.value = tuple(round(v, 3) for v in snap.payload_size)
+            self.payload_mass.value = round(snap.payload_mass, 3)
+        bumps = tuple(bumps_for_dropdown(snap.bumps)) or ("(none)",)
+        if self._written.get("bumps") != bumps:
+            self._written["bumps"] = bumps
+            self.bump_dd.options = bumps
+        for mode, b in self.mode_btns.items():
+            color = "green" if mode == snap.mode else None
+            if self._written.get(f"mode_{mode}") != color:
+                self._written[f"mode_{mode}"] = color
+                b.color = color
+        if self._policy_error != snap.policy_error:
+            self._policy_error = snap.policy_error
+            self.mode_btns["policy"].disabled = snap.policy_error is not None or not (
+                self._owner_state)
+            self.policy_md.content = (
+                f"Policy unavailable: {snap.policy_error}" if snap.policy_error
+                else f"Policy: `{snap.policy_source}`")
+        elif snap.policy_error is not None and not self.mode_btns["policy"].disabled:
+            self.mode_btns["policy"].disabled = True
+        self._text(snap)
+        if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
+            self._plot_t = now
+            self._plots(history)
+
+    def _text(self, snap: Snapshot) -> None:
+        state = "running" if snap.running else "paused"
+        reason = f" — {snap.pause_reason}" if (not snap.running and snap.pause_reason) else ""
+        status = (f"**{MODE_LABELS[snap.mode]}** · {state} {snap.speed:g}x · "
+                  f"t = {snap.time:.1f} s{reason}")
+        if snap.message and snap.running:
+            status += f"  \n{snap.message}"
+        if self._written.get("status") != status:
+            self._written["status"] = status
+            self.status_md.content = status
+        m = snap.metrics
+        rows = [
+            "| | now | RMSE | max |", "|---|---|---|---|",
+            f"| CTE paper (m) | {_fmt(snap.paper_cte)} | {_fmt(m['cte_rmse'])} | "
+            f"{_fmt(m['cte_max'])} |",
+            f"| CTE geometric (m) | {_fmt(snap.geo_cte)} | {_fmt(m['geo_cte_rmse'])} | "
+            f"{_fmt(m['geo_cte_max'])} |",
+            f"| HE paper (rad) | {_fmt(snap.paper_he)} | {_fmt(m['he_rmse'])} | "
+            f"{_fmt(m['he_max'])} |",
+            f"| HE geometric (rad) | {_fmt(snap.geo_he)} | {_fmt(m['geo_he_rmse'])} | "
+            f"{_fmt(m['geo_he_max'])} |",
+        ]
+        flags = [f for f, on in (("payload dropped", snap.dropped), ("off path", snap.off_path),
+                                 ("robot distance out of range", snap.bad_distance),
+                                 ("goal reached", snap.success)) if on]
+        metrics = ("\n".join(rows) +
+                   f"\n\nCompletion **{100 * snap.completion:.0f}%** "
+                   f"({snap.progress:.2f} of {snap.path.length:.2f} m) · drops **{snap.drops}**"
+                   + (f"  \n{', '.join(flags)}" if flags else ""))
+        if self._written.get("metrics") != metrics:
+            self._written["metrics"] = metrics
+            self.metrics_md.content = metrics
+        c = snap.command
+        cmd = (f"Ego (v, w): **{snap.ego_twist[0]:+.2f} m/s, {snap.ego_twist[1]:+.2f} rad/s**  \n"
+               f"Follower (v, w): **{snap.follower_twist[0]:+.2f} m/s, "
+               f"{snap.follower_twist[1]:+.2f} rad/s**  \n"
+               f"Lateral velocity not executable: **{snap.dropped_lateral:+.3f} m/s**  \n"
+               f"Action (v_e, w_e, v_fx, v_fy, w_f): "
+               f"{', '.join(f'{v:+.2f}' for v in c)}")
+        if self._written.get("cmd") != cmd:
+            self._written["cmd"] = cmd
+            self.cmd_md.content = cmd
+        p = snap.path
+        path_text = (f"**{p.source}**: {len(p)} waypoints, {p.length:.2f} m, "
+                     f"spacing {p.spacing:.3f} m")
+        if self._written.get("path_md") != path_text:
+            self._written["path_md"] = path_text
+            self.path_md.content = path_text
+        d = self.actions.drawer
+        if d.active:
+            draw = (f"Drawing: **{len(d.points)}** corners (click the ground; Finish "
+                    f"smooths them)" if d.owner == self.cid else "Another client is drawing.")
+        else:
+            draw = "Not drawing."
+        if self._written.get("draw_md") != draw:
+            self._written["draw_md"] = draw
+            self.draw_md.content = draw
+
+    def _plots(self, h: np.ndarray) -> None:
+        if len(h) == 0:
+            data = (np.zeros(0), np.zeros(0), np.zeros(0))
+            self.cte_plot.data = data
+            self.he_plot.data = data
+            return
+        h = h[h[:, 0] >= h[-1, 0] - PLOT_SECONDS]
+        if len(h) > PLOT_POINTS:
+            h = h[np.linspace(0, len(h) - 1, PLOT_POINTS).round().astype(int)]
+        t = h[:, 0]
+        self.cte_plot.data = (t, h[:, 1], np.abs(h[:, 3]))
+        self.he_plot.data = (t, h[:, 2], h[:, 4])
+
+    def close(self) -> None:
+        self._closed = True

@@ -1,0 +1,220 @@
+"""The shared 3D scene and its sync from a :class:`~app.ui.runner.Snapshot`.
+
+Everyone sees the same scene (server-scoped nodes). :meth:`SceneView.sync` is called by the
+UI thread at up to 50 Hz and sends only what changed: the robots' and the payload's poses
+every new physics state; the path, bumps, payload box and drawing preview when their
+version changes; the trail at 5 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import viser
+
+from app.ui.drawing import PathDrawer
+from app.ui.robot_view import RobotView, load_urdf
+from app.ui.runner import JOINTS, Snapshot, bump_pose
+
+PATH_COLOR = (40, 110, 220)
+DRAFT_COLOR = (230, 60, 60)
+PREVIEW_COLOR = (240, 150, 40)
+TRAIL_COLOR = (30, 170, 90)
+PAYLOAD_COLOR = (205, 150, 85)
+BUMP_COLOR = (250, 200, 40)
+HANDLE_COLOR = (255, 120, 0)
+MAX_PATH_SEGMENTS = 4000
+MAX_WAYPOINT_MARKS = 300
+TRAIL_PERIOD = 0.2  # s
+HANDLE_HEIGHT = 0.75  # m above the ground
+BUMP_POOL = 8
+
+
+def base_wxyz(yaw: float, roll: float) -> np.ndarray:
+    """wxyz of Rz(yaw) Rx(roll), the base's joint order."""
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    return np.array([cy * cr, cy * sr, sy * sr, sy * cr])
+
+
+def _segments(points: np.ndarray, z: float, max_segments: int) -> np.ndarray:
+    """(N-1, 2, 3) line segments through ``points`` (decimated to ``max_segments``)."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) > max_segments + 1:
+        idx = np.unique(np.linspace(0, len(pts) - 1, max_segments + 1).round().astype(int))
+        pts = pts[idx]
+    p3 = np.column_stack([pts, np.full(len(pts), z)])
+    return np.stack([p3[:-1], p3[1:]], axis=1).astype(np.float32)
+
+
+class SceneView:
+    def __init__(self, server: viser.ViserServer, drawer: PathDrawer):
+        self.server = server
+        self.drawer = drawer
+        sc = server.scene
+        sc.set_up_direction("+z")
+        sc.add_grid("/ground", width=60.0, height=60.0, cell_size=0.5, section_size=2.0,
+                    plane_color=(236, 238, 240), plane_opacity=1.0, shadow_opacity=0.2,
+                    cell_color=(205, 208, 212), section_color=(160, 165, 172),
+                    position=(0.0, 0.0, -0.001))
+        urdf = load_urdf()
+        self.robots = [RobotView(server, "/ego", JOINTS, urdf),
+                       RobotView(server, "/follower", JOINTS, urdf)]
+        self.payload: viser.BoxHandle | None = None
+        self._payload_size = None
+        self.nearest = sc.add_icosphere("/nearest", radius=0.035, color=(220, 40, 40),
+                                        position=(0.0, 0.0, 0.01))
+        self.handle = sc.add_icosphere("/drive_handle", radius=0.07, color=HANDLE_COLOR,
+                                       opacity=0.85, visible=False)
+        self._bump_nodes: dict[int, tuple] = {}
+        self._bump_key = None
+        self._path_version = -1
+        self._draft_version = -1
+        self._trail_t = 0.0
+        self._trail_n = -1
+        self._seq = -1
+        self._push_shown = False
+        self._handle_visible = False
+        self.updates = 0  # scene syncs that sent new poses
+
+    # -------------------------------------------------------------------- parts
+    def _sync_payload(self, snap: Snapshot) -> None:
+        if self.payload is None or self._payload_size != snap.payload_size:
+            self.payload = self.server.scene.add_box(
+                "/payload", color=PAYLOAD_COLOR, dimensions=snap.payload_size,
+                position=snap.payload_pos, wxyz=snap.payload_wxyz)
+            self._payload_size = snap.payload_size
+            self.on_payload_created(self.payload)
+        else:
+            self.payload.position = snap.payload_pos
+            self.payload.wxyz = snap.payload_wxyz
+
+    def on_payload_created(self, handle) -> None:
+        """Hook: the panels attach the mouse-spring drag here (the box is re-created when
+        its size changes)."""
+
+    def _sync_path(self, snap: Snapshot) -> None:
+        if snap.path_version == self._path_version:
+            return
+        self._path_version = snap.path_version
+        pts = snap.path.points
+        sc = self.server.scene
+        sc.add_line_segments("/path/line", _segments(pts, 0.004, MAX_PATH_SEGMENTS),
+                             colors=PATH_COLOR, thickness=0.012)
+        step = max(1, int(math.ceil(len(pts) / MAX_WAYPOINT_MARKS)))
+        marks = pts[::step]
+        if step > 1 and not np.array_equal(marks[-1], pts[-1]):
+            marks = np.vstack([marks, pts[-1:]])
+        sc.add_point_cloud("/path/waypoints",
+                           np.column_stack([marks, np.full(len(marks), 0.006)]).astype(
+                               np.float32),
+                           colors=PATH_COLOR, point_size=0.025, point_shape="circle")
+        sc.add_icosphere("/path/start", radius=0.05, color=(40, 180, 60),
+                         position=(*pts[0], 0.01))
+        sc.add_icosphere("/path/end", radius=0.05, color=(200, 40, 40),
+                         position=(*pts[-1], 0.01))
+
+    def _sync_bumps(self, snap: Snapshot) -> None:
+        key = snap.bumps
+        if key == self._bump_key:
+            return
+        self._bump_key = key
+        sc = self.server.scene
+        live = {b[0] for b in key}
+        for i in list(self._bump_nodes):
+            if i not in live:
+                self._bump_nodes.pop(i)[1].remove()
+        for i, x, y, yaw, h, length in key:
+            spec = (x, y, yaw, h, length)
+            old = self._bump_nodes.get(i)
+            if old is not None and old[0] == spec:
+                continue
+            centre, wxyz = bump_pose(x, y, yaw, h)
+            node = sc.add_cylinder(f"/bumps/{i}", radius=0.25, height=length,
+                                   color=BUMP_COLOR, position=centre, wxyz=wxyz,
+                                   radial_segments=48)
+            self._bump_nodes[i] = (spec, node)
+
+    def _sync_draft(self) -> None:
+        d = self.drawer
+        if d.version == self._draft_version:
+            return
+        self._draft_version = d.version
+        sc = self.server.scene
+        pts = d.draft()
+        if not d.active or len(pts) == 0:
+            for name in ("/draft/points", "/draft/line", "/draft/preview"):
+                sc.remove_by_name(name)
+            return
+        sc.add_point_cloud("/draft/points",
+                           np.column_stack([pts, np.full(len(pts), 0.02)]).astype(np.float32),
+                           colors=DRAFT_COLOR, point_size=0.08, point_shape="circle")
+        if len(pts) >= 2:
+            sc.add_line_segments("/draft/line", _segments(pts, 0.015, 1000), colors=DRAFT_COLOR,
+                                 thickness=0.01)
+            preview = d.preview()
+            if preview is not None:
+                sc.add_line_segments("/draft/preview", _segments(preview, 0.012, 2000),
+                                     colors=PREVIEW_COLOR, thickness=0.025)
+            else:
+                sc.remove_by_name("/draft/preview")
+        else:
+            sc.remove_by_name("/draft/line")
+            sc.remove_by_name("/draft/preview")
+
+    def sync_trail(self, trail: np.ndarray) -> None:
+        now = time.monotonic()
+        if now - self._trail_t < TRAIL_PERIOD:
+            return
+        self._trail_t = now
+        if len(trail) == self._trail_n and len(trail) < 3000:
+            return
+        self._trail_n = len(trail)
+        sc = self.server.scene
+        if len(trail) < 2:
+            sc.remove_by_name("/trail")
+            return
+        sc.add_line_segments("/trail", _segments(trail, 0.008, 3000), colors=TRAIL_COLOR,
+                             thickness=0.015)
+
+    def _sync_push(self, snap: Snapshot) -> None:
+        if snap.push is None:
+            if self._push_shown:
+                self.server.scene.remove_by_name("/push")
+                self._push_shown = False
+            return
+        a, b = snap.push
+        self.server.scene.add_line_segments(
+            "/push", np.array([[a, b]], dtype=np.float32), colors=(220, 30, 200),
+            thickness=0.012)
+        self._push_shown = True
+
+    # -------------------------------------------------------------------- sync
+    def sync(self, snap: Snapshot, trail: np.ndarray | None = None) -> bool:
+        """Bring the scene up to ``snap``; returns whether new poses were sent."""
+        with self.server.atomic():
+            self._sync_path(snap)
+            self._sync_bumps(snap)
+            self._sync_draft()
+            if trail is not None:
+                self.sync_trail(trail)
+            if snap.seq == self._seq:
+                return False
+            self._seq = snap.seq
+            for view, base, joints in zip(self.robots, snap.bases, snap.joints, strict=True):
+                view.update(base[:3], base_wxyz(base[3], base[4]), joints)
+            self._sync_payload(snap)
+            i = min(snap.nearest, len(snap.path.points) - 1)
+            self.nearest.position = (*snap.path.points[i], 0.012)
+            manual = snap.mode == "manual"
+            if manual != self._handle_visible:
+                self.handle.visible = manual
+                self._handle_visible = manual
+            if manual:
+                e = snap.bases[0]
+                self.handle.position = (e[0], e[1], HANDLE_HEIGHT)
+            self._sync_push(snap)
+        self.updates += 1
+        return True
