@@ -398,3 +398,17 @@ def test_actuator_delay_takes_effect_later():
     s_p, s_l = run(prompt, STRAIGHT, 2.0)[-1], run(late, STRAIGHT, 2.0)[-1]
     assert s_l.ego[0] < s_p.ego[0]
     assert not s_l.dropped and s_l.payload_on == {"ego": True, "follower": True}
+
+
+def test_reset_into_a_lighter_payload_stays_stable():
+    """Regression: the payload's derived constants (invweight0) must follow a mass change,
+    or a reused world with a lighter payload blew up within a second."""
+    config = SimConfig(payload_size=(1.7747, 0.1286, 0.0587), payload_mass=1.085,
+                       payload_friction=0.543, height=0.1957,
+                       start=(12.03, 0.092, 0.177), ego_offset=(0.023, -0.030),
+                       follower_offset=(-0.003, 0.015), actuator_delay=0.005)
+    world = World(SimConfig(seed=5))
+    world.reset(config)
+    for _ in range(150):
+        assert world.step([0.3, 0.0, 0.3, 0.0, 0.0]).physics_error is None
+    assert not world.state().dropped

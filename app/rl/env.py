@@ -142,8 +142,9 @@ class WorldBatch:
         s = self.config.action_noise
         noisy = actions + self.rng.normal(0.0, s, actions.shape) if s > 0 else actions
         applied = np.clip(noisy, -ACTION_LIMITS, ACTION_LIMITS)
+        crashed = np.zeros(self.n, dtype=bool)
         for i, w in enumerate(self.worlds):
-            w.step(applied[i])
+            crashed[i] = w.step(applied[i]).physics_error is not None
             self._read(i)
         reward = np.zeros(self.n)
         done = np.zeros(self.n, dtype=bool)
@@ -157,6 +158,11 @@ class WorldBatch:
             reward[g], done[g], timeout[g] = r.reward, r.done, r.timeout & ~(
                 r.dropped | r.off_path | r.bad_distance)
             info[g] = np.stack([r.success, r.dropped, r.off_path, r.bad_distance], axis=1)
+        # A world the physics had to reset (it says so) ends its episode with no reward:
+        # its jump back to the start would read as a huge payload speed.
+        reward[crashed] = 0.0
+        done |= crashed
+        timeout &= ~crashed
         ended = np.flatnonzero(done)
         if len(ended):
             self._reset_envs(ended)

@@ -28,14 +28,22 @@ import numpy as np
 from app import geometry
 from app.control.base import ControlInput, Controller
 from app.paths import Path
-from app.ros.env import import_ros, make_array, make_path, make_pose, make_twist, pose6_from_msg
-from app.ros.env import wait_for_master
+from app.ros.env import (
+    import_ros,
+    make_array,
+    make_path,
+    make_pose,
+    make_twist,
+    pose6_from_msg,
+    wait_for_master,
+)
 from app.ros.safety import WATCHDOG_TIMEOUT, TwistLimits, Watchdog
 from app.session import topics as T
 from app.task import ACTION_LIMITS, PathTask, TaskConfig
 
 RATE_HZ = 50.0
 STOP_REPEATS = 5
+DEFAULT_LIMITS = TwistLimits()
 
 
 def log(msg: str) -> None:
@@ -150,13 +158,14 @@ def _sigterm_as_interrupt() -> None:
 
 
 class _StaleReporter:
-    def __init__(self):
+    def __init__(self, timeout: float):
+        self.timeout = timeout
         self.stopped = False
 
     def update(self, stale: list[str]) -> bool:
         """True while stopped; logs the change of state once."""
         if stale and not self.stopped:
-            log(f"watchdog: no pose on {', '.join(stale)} for {WATCHDOG_TIMEOUT}s: "
+            log(f"watchdog: no pose on {', '.join(stale)} for {self.timeout}s: "
                 f"robots stopped")
         elif not stale and self.stopped:
             log("watchdog: poses back, resuming")
@@ -165,7 +174,7 @@ class _StaleReporter:
 
 
 # ------------------------------------------------------------------------------- replay
-def run_replay(node: RosNode, session, *, limits: TwistLimits = TwistLimits(),
+def run_replay(node: RosNode, session, *, limits: TwistLimits = DEFAULT_LIMITS,
                watchdog_timeout: float = WATCHDOG_TIMEOUT, use_watchdog: bool = True,
                speed: float = 1.0, start: float = 0.0, end: float | None = None,
                loop: bool = False, wait: float = 10.0,
@@ -197,7 +206,7 @@ def run_replay(node: RosNode, session, *, limits: TwistLimits = TwistLimits(),
         log(f"replaying {session.file.name}: samples {lo}..{hi - 1} "
             f"({(hi - lo) / (RATE_HZ * speed):.1f} s)")
         ticker = Ticker(RATE_HZ)
-        reporter = _StaleReporter()
+        reporter = _StaleReporter(watchdog_timeout)
         pos = float(lo)
         while not should_stop():
             if use_watchdog and reporter.update(dog.stale()):
@@ -233,7 +242,7 @@ def _planar(p6) -> list[float]:
 
 
 def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: Path, *,
-             limits: TwistLimits = TwistLimits(), watchdog_timeout: float = WATCHDOG_TIMEOUT,
+             limits: TwistLimits = DEFAULT_LIMITS, watchdog_timeout: float = WATCHDOG_TIMEOUT,
              recorder=None, duration: float | None = None, wait: float = 10.0,
              stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False) -> int:
     """The deployment loop on real mocap poses. ``controller`` is a Controller, or a
@@ -262,7 +271,7 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
         log(f"live: {ctrl.name} on {path.source}; Ctrl-C stops the robots")
         ctrl.reset()
         ticker = Ticker(RATE_HZ)
-        reporter = _StaleReporter()
+        reporter = _StaleReporter(watchdog_timeout)
         result = None
         action = np.zeros(5)
         t = 0.0
@@ -320,7 +329,7 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
 
 
 # ---------------------------------------------------------------------------------- sim
-def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = TwistLimits(),
+def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = DEFAULT_LIMITS,
             cmd_timeout: float = WATCHDOG_TIMEOUT, recorder=None,
             duration: float | None = None, realtime: float = 1.0,
             should_stop: Callable[[], bool] = lambda: False) -> int:

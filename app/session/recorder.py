@@ -29,7 +29,7 @@ import socket
 import threading
 import time
 from dataclasses import asdict, is_dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -160,7 +160,7 @@ class Recorder:
         t0 = time.time() if t0_unix is None else float(t0_unix)
         head = {
             "k": "header", "format": FORMAT, "version": VERSION, "rate_hz": 50.0,
-            "created": datetime.fromtimestamp(t0, timezone.utc).isoformat(timespec="seconds"),
+            "created": datetime.fromtimestamp(t0, UTC).isoformat(timespec="seconds"),
             "t0_unix": t0, "source": self.source, "host": socket.gethostname(),
             "controller": controller, "config": _config_dict(config),
             "task": _config_dict(task), "path": {"points": points, "source": source},

@@ -163,6 +163,7 @@ class World:
         self.config = (config or SimConfig()).validate()
         self.model = scene.build_model(self.config.payload_spec(), self.config.spacing)
         self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)
         m = self.model
         self.lowlevel_config = lowlevel or LowLevelConfig()
         self.firmware = [RobotFirmware(self.lowlevel_config, CONTROL_DT) for _ in ROBOTS]
@@ -212,6 +213,7 @@ class World:
         if config.spacing != self.config.spacing:
             self.model = scene.build_model(config.payload_spec(), config.spacing)
             self.data = mujoco.MjData(self.model)
+            self._scratch = mujoco.MjData(self.model)
             for i, b in list(self.bumps.items()):
                 self._place_bump(i, b)
         self.config = config
@@ -434,6 +436,10 @@ class World:
         m.geom_aabb[g] = np.concatenate([np.zeros(3), half])
         m.body_mass[b] = spec.mass
         m.body_inertia[b] = scene.box_inertia(spec.mass, spec.size)
+        # Recompute what the compiler derives from masses (invweight0 sets the contact
+        # regularisation; stale, a lighter payload's contacts go unstable). It works in the
+        # qpos0 configuration, so it gets a scratch MjData, not the live one.
+        mujoco.mj_setConst(m, self._scratch)
         if move:  # keep the bottom face where it was
             d.qpos[self._payload_qadr + 2] += half[2] - old_half_z
             mujoco.mj_forward(m, d)

@@ -10,6 +10,7 @@ when the simulation's value changed, so it never fights a user mid-drag.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -67,6 +68,7 @@ class ClientPanel:
         self._policy_error: object = object()
         self._click_registered = False
         self._closed = False
+        self._sync_lock = threading.RLock()
         gui = client.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         gui.set_panel_label("Diablo pair")
@@ -150,7 +152,7 @@ class ClientPanel:
                 b = gui.add_button(label, hint=hint, disabled=(mode == "external"))
                 b.on_click(self._guard(lambda cid, e, m=mode: a.set_mode(cid, m)))
                 self.mode_btns[mode] = b
-                if mode != "external":
+                if mode not in ("external", "policy"):  # those two: see sync()
                     self._controls.append(b)
             self.policy_md = gui.add_markdown("")
             self.follow = gui.add_checkbox("Camera follows the payload", False)
@@ -255,7 +257,8 @@ class ClientPanel:
 
     def _build_metrics(self, gui) -> None:
         panel = gui.add_panel()
-        empty = (np.zeros(0), np.zeros(0), np.zeros(0))
+        # (viser 1.1.1 never draws a uPlot that started empty: start with two points.)
+        empty = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
         with panel.add_tab("Tracking", viser.Icon.CHART_LINE):
             self.metrics_md = gui.add_markdown("")
             series = (
@@ -428,7 +431,10 @@ class ClientPanel:
         if self._owner_state != is_owner:
             self._owner_state = is_owner
             for h in self._controls:
-                h.disabled = not is_owner
+                if isinstance(h, viser.GuiButtonGroupHandle):
+                    h.visible = is_owner  # viser cannot disable a button group
+                else:
+                    h.disabled = not is_owner
             self.take_btn.visible = not is_owner
         text = ("**You have control.**" if is_owner else
                 ("**Watching.** Client %s has control: press *Take control* to drive."
@@ -441,6 +447,10 @@ class ClientPanel:
              ) -> None:
         if self._closed:
             return
+        with self._sync_lock:
+            self._sync(snap, force, history)
+
+    def _sync(self, snap: Snapshot, force: bool, history: np.ndarray | None) -> None:
         now = time.monotonic()
         self._sync_camera(snap)
         lock = self.actions.lock
@@ -480,13 +490,15 @@ class ClientPanel:
                 b.color = color
         if self._policy_error != snap.policy_error:
             self._policy_error = snap.policy_error
-            self.mode_btns["policy"].disabled = snap.policy_error is not None or not (
-                self._owner_state)
             self.policy_md.content = (
                 f"Policy unavailable: {snap.policy_error}" if snap.policy_error
                 else f"Policy: `{snap.policy_source}`")
-        elif snap.policy_error is not None and not self.mode_btns["policy"].disabled:
-            self.mode_btns["policy"].disabled = True
+        policy_off = snap.policy_error is not None or not self._owner_state
+        if self._written.get("policy_off") != policy_off:
+            self._written["policy_off"] = policy_off
+            self.mode_btns["policy"].disabled = policy_off
+            self.mode_btns["policy"].hint = (f"Unavailable: {snap.policy_error}"
+                                             if snap.policy_error else "The trained PPO policy")
         self._text(snap)
         if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
             self._plot_t = now
@@ -551,8 +563,12 @@ class ClientPanel:
             self.draw_md.content = draw
 
     def _plots(self, h: np.ndarray) -> None:
-        if len(h) == 0:
-            data = (np.zeros(0), np.zeros(0), np.zeros(0))
+        key = (len(h), float(h[-1, 0]) if len(h) else None)
+        if self._written.get("plots") == key:
+            return
+        self._written["plots"] = key
+        if len(h) < 2:
+            data = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
             self.cte_plot.data = data
             self.he_plot.data = data
             return

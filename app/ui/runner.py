@@ -306,10 +306,11 @@ class SimRunner:
         try:
             result = fn(self)
         except Exception as exc:
+            self._publish()  # before the caller wakes: it then sees the new state
             fut.set_exception(exc)
         else:
+            self._publish()
             fut.set_result(result)
-        self._publish()
 
     def _drain(self, timeout: float | None) -> None:
         """Execute queued commands; wait up to ``timeout`` for the first one."""

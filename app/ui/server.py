@@ -8,6 +8,8 @@ UI thread that syncs the scene (up to 50 Hz) and the panels from the runner's sn
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
 import sys
 import threading
@@ -36,7 +38,9 @@ class App:
                  verbose: bool = True, load_policy_async: bool = True, seed: int = 0):
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
                                 load_policy_async=load_policy_async)
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.verbose = verbose
+        with self._quiet():
+            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", show_share_button=False)
         self.lock = ControlLock()
         self.drawer = PathDrawer()
@@ -75,7 +79,14 @@ class App:
         if self._ui_thread is not None:
             self._ui_thread.join(5.0)
         self.runner.stop()
-        self.server.stop()
+        with self._quiet():
+            self.server.stop()
+
+    def _quiet(self):
+        """viser prints a banner and "Server stopped" to stdout whatever ``verbose`` says;
+        without ``verbose`` they go nowhere (``bench --json`` prints one JSON object)."""
+        return (contextlib.nullcontext() if self.verbose
+                else contextlib.redirect_stdout(io.StringIO()))
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:

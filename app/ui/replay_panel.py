@@ -1,0 +1,261 @@
+"""Replay and export panel for the browser (self-contained; the app wires it in).
+
+Wiring, in the app (one panel per client, or one shared)::
+
+    from app.ui.replay_panel import ReplayPanel
+
+    with tabs.add_tab("Replay", viser.Icon.PLAYER_TRACK_NEXT):
+        panel = ReplayPanel(client.gui, sessions_dir=ROOT / "sessions",
+                            template=lambda: runner.snapshot,     # the live snapshot
+                            show=lambda snap: scene.sync(snap),   # draw a replay frame
+                            on_open=pause_live_sync, on_close=resume_live_sync)
+
+The panel lists ``*.session.jsonl`` files, opens one with :class:`~app.session.replay.Replay`,
+plays it (0.25x-4x) or scrubs it with a timeline slider, and turns each frame into a
+:class:`~app.ui.runner.Snapshot` (:func:`snapshot_from_frame`: the live snapshot with the
+recorded poses, legs, wheels, errors, path, bumps and frictions) that it hands to ``show``.
+While a replay is open the app should stop syncing live snapshots (``on_open`` /
+``on_close``). The download buttons export the selected session as MCAP, ROS 1 bag or CSV
+and send the file to the browser; a session still being recorded is refused with a message.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from app.model import dimensions as D
+from app.paths import Path
+from app.session.messages import quaternion
+from app.session.replay import Replay
+from app.sim.lowlevel import leg_joint_targets
+
+PLAY_HZ = 25.0
+SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
+REPLAY_PATH_VERSION = -1_000_000  # negative versions never collide with the live runner's
+
+
+def wheel_angles(replay: Replay) -> np.ndarray:
+    """(N, 2 robots, 2 wheels) wheel angles integrated from the executed twists."""
+    s = replay.session
+    dt = 1.0 / replay.rate_hz
+    out = np.zeros((len(s), 2, 2))
+    for r, tw in enumerate((s.exec_ego, s.exec_follower)):
+        tw = np.nan_to_num(tw)
+        half = 0.5 * D.TRACK_WIDTH * tw[:, 1]
+        out[:, r, 0] = np.cumsum((tw[:, 0] - half) / D.WHEEL_RADIUS * dt)
+        out[:, r, 1] = np.cumsum((tw[:, 0] + half) / D.WHEEL_RADIUS * dt)
+    return out
+
+
+class FrameCache:
+    """Per-replay data that :func:`snapshot_from_frame` needs (wheel angles, Path objects)."""
+
+    def __init__(self, replay: Replay):
+        self.replay = replay
+        self.wheels = wheel_angles(replay)
+        self._paths: dict[int, tuple[Path, int]] = {}
+
+    def path_at(self, t: float, fallback: Path) -> tuple[Path, int]:
+        pts = self.replay.path_at(t)
+        if pts is None or len(pts) < 2:
+            return fallback, REPLAY_PATH_VERSION
+        key = id(pts)
+        if key not in self._paths:
+            self._paths[key] = (Path(pts, "replay"), REPLAY_PATH_VERSION - len(self._paths) - 1)
+        return self._paths[key]
+
+
+def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
+    """The live ``template`` Snapshot with everything the recording knows at ``index``."""
+    replay = cache.replay
+    f = replay.frame(index)
+    scene = replay.scene_at(f.t)
+    joints = np.zeros((2, 6))
+    for r, leg in enumerate(f.leg):
+        j1, j2 = leg_joint_targets(float(leg) if np.isfinite(leg) else D.LEG_MAX)
+        wl, wr = cache.wheels[index, r]
+        joints[r] = [j1, j2, wl, j1, j2, wr]
+    bases = np.array([[p[0], p[1], p[2], p[5], p[3]] for p in (f.ego, f.follower)])
+    q = quaternion(*f.payload[3:6])
+    path, version = cache.path_at(f.t, template.path)
+    size = scene["payload_size"] or template.payload_size
+    bumps = tuple((b.get("id", i), b["x"], b["y"], b["yaw"], b["height"], b["length"])
+                  for i, b in enumerate(scene["bumps"]))
+    progress = f.progress if np.isfinite(f.progress) else 0.0
+    return replace(
+        template, seq=seq, time=f.t, steps=index + 1, running=False, mode="replay",
+        pause_reason="replay", bases=bases, joints=joints,
+        payload_pos=np.array(f.payload[:3]), payload_wxyz=np.array([q["w"], q["x"], q["y"],
+                                                                    q["z"]]),
+        payload_size=tuple(size), planar=np.array([[p[0], p[1], p[5]] for p in
+                                                   (f.ego, f.follower, f.payload)]),
+        command=np.array(f.action), ego_twist=tuple(f.cmd_ego),
+        follower_twist=tuple(f.cmd_follower), paper_cte=f.paper_cte, paper_he=f.paper_he,
+        geo_cte=f.geo_cte, geo_he=f.geo_he,
+        nearest=max(0, int(replay.session.nearest[index])), progress=progress,
+        completion=min(1.0, max(0.0, progress / path.length)) if path.length else 0.0,
+        dropped=f.dropped, leg_targets=(float(f.leg[0]), float(f.leg[1])),
+        ground_friction=scene["ground_friction"] or template.ground_friction,
+        payload_friction=scene["payload_friction"] or template.payload_friction,
+        bumps=bumps, path=path, path_version=version, push=None,
+        message=f"replay {f.t:.2f} / {replay.duration:.2f} s")
+
+
+class ReplayPanel:
+    """Open, play, scrub and export recorded sessions."""
+
+    def __init__(self, gui, *, sessions_dir: str | FsPath, template: Callable[[], object],
+                 show: Callable[[object], None], on_open: Callable[[], None] | None = None,
+                 on_close: Callable[[], None] | None = None):
+        self.gui = gui
+        self.dir = FsPath(sessions_dir)
+        self.template = template
+        self.show = show
+        self.on_open = on_open or (lambda: None)
+        self.on_close = on_close or (lambda: None)
+        self.replay: Replay | None = None
+        self.cache: FrameCache | None = None
+        self.t = 0.0
+        self.speed = 1.0
+        self.playing = False
+        self._seq = 10 ** 9
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._build()
+
+    # --------------------------------------------------------------------- widgets
+    def sessions(self) -> list[str]:
+        if not self.dir.is_dir():
+            return []
+        return sorted((p.name for p in self.dir.glob("*.session.jsonl")), reverse=True)
+
+    def _build(self) -> None:
+        gui = self.gui
+        self.status = gui.add_markdown("No session open.")
+        self.file_dd = gui.add_dropdown("Session", tuple(self.sessions() or ["(none)"]))
+        self.refresh_btn = gui.add_button("Refresh list")
+        self.open_btn = gui.add_button("Open")
+        self.play_btn = gui.add_button_group("Playback", ("Play", "Pause", "Close"))
+        self.speed_dd = gui.add_dropdown("Replay speed", SPEEDS, initial_value="1x")
+        self.slider = gui.add_slider("Time (s)", 0.0, 1.0, 0.02, 0.0, disabled=True)
+        self.export_group = gui.add_button_group("Download", ("MCAP", "ROS bag", "CSV"))
+        self.refresh_btn.on_click(lambda e: self.refresh())
+        self.open_btn.on_click(lambda e: self._guarded(self.open_selected))
+        self.play_btn.on_click(lambda e: self._guarded(lambda: self._on_playback(e.target.value)))
+        self.speed_dd.on_update(lambda e: self._set_speed(e.target.value))
+        self.slider.on_update(self._on_slider)
+        self.export_group.on_click(lambda e: self._guarded(lambda: self._download(e)))
+
+    def refresh(self) -> None:
+        self.file_dd.options = tuple(self.sessions() or ["(none)"])
+
+    def _guarded(self, fn) -> None:
+        try:
+            fn()
+        except (OSError, ValueError) as exc:
+            self.status.content = f"**Not done:** {exc}"
+
+    def _selected(self) -> FsPath:
+        name = self.file_dd.value
+        if not name or name == "(none)":
+            raise ValueError("no session selected (record one first)")
+        return self.dir / name
+
+    # ---------------------------------------------------------------------- replay
+    def open(self, file: str | FsPath) -> Replay:
+        replay = Replay.load(file)
+        if len(replay) == 0:
+            raise ValueError(f"{file}: the session has no frames")
+        with self._lock:
+            self.replay, self.cache = replay, FrameCache(replay)
+            self.t = replay.start
+        self.slider.min, self.slider.max = replay.start, max(replay.duration,
+                                                              replay.start + 0.02)
+        self.slider.disabled = False
+        warn = f" ({replay.warnings[0]})" if replay.warnings else ""
+        self.status.content = (f"**{FsPath(file).name}**: {replay.duration:.1f} s, "
+                               f"{len(replay)} frames{warn}")
+        self.on_open()
+        self.seek(self.t)
+        return replay
+
+    def open_selected(self) -> None:
+        self.open(self._selected())
+
+    def seek(self, t: float) -> None:
+        with self._lock:
+            if self.replay is None:
+                return
+            i = self.replay.index_at(t)
+            self.t = float(self.replay.times[i])
+            self._seq += 1
+            snap = snapshot_from_frame(self.cache, i, self.template(), self._seq)
+        self.show(snap)
+
+    def play(self) -> None:
+        if self.replay is None:
+            raise ValueError("open a session first")
+        if self.t >= self.replay.duration - 1e-9:
+            self.t = self.replay.start
+        self.playing = True
+        if self._thread is None or not self._thread.is_alive():
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._loop, name="replay", daemon=True)
+            self._thread.start()
+
+    def pause(self) -> None:
+        self.playing = False
+
+    def close(self) -> None:
+        self.playing = False
+        self._stop.set()
+        with self._lock:
+            was_open = self.replay is not None
+            self.replay = self.cache = None
+        self.slider.disabled = True
+        self.status.content = "No session open."
+        if was_open:
+            self.on_close()
+
+    def _loop(self) -> None:
+        last = time.monotonic()
+        while not self._stop.is_set():
+            time.sleep(1.0 / PLAY_HZ)
+            now = time.monotonic()
+            dt, last = now - last, now
+            if not self.playing or self.replay is None:
+                continue
+            t = self.t + dt * self.speed
+            if t >= self.replay.duration:
+                t, self.playing = self.replay.duration, False
+            self.seek(t)
+            self.slider.value = round(self.t, 2)
+
+    def _on_playback(self, value: str) -> None:
+        {"Play": self.play, "Pause": self.pause, "Close": self.close}[value]()
+
+    def _set_speed(self, value: str) -> None:
+        self.speed = float(value.rstrip("x"))
+
+    def _on_slider(self, event) -> None:
+        if getattr(event, "client_id", None) is None:  # our own update while playing
+            return
+        self.playing = False
+        self.seek(float(event.target.value))
+
+    # ----------------------------------------------------------------------- export
+    def _download(self, event) -> None:
+        from app.session.export import export_bytes
+
+        fmt = {"MCAP": "mcap", "ROS bag": "bag", "CSV": "csv"}[event.target.value]
+        data, name = export_bytes(self._selected(), fmt)
+        if event.client is not None:
+            event.client.send_file_download(name, data)
+        self.status.content = f"Sent **{name}** ({len(data) / 1e6:.1f} MB)."

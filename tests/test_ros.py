@@ -1,0 +1,440 @@
+"""The ROS 1 bridge against a real master, and exports read back by independent readers.
+
+The tests start Debian's ``roscore`` on a free port themselves (ROS_MASTER_URI), and run
+every ROS node as its own process: ``python -m app drive ...`` and the rospy probes in
+``app.ros.probe``. Nothing is skipped: without roscore or rospy the tests fail and say what
+to install (``make system-deps`` / ``.ci/run`` install them).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import xmlrpc.client
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+
+from app.session.export import export_session
+from app.session.format import load_session
+from app.session.messages import rpy
+
+ROOT = FsPath(__file__).resolve().parents[1]
+STRAIGHT = ROOT / "paths" / "straight_5m.csv"
+ROS_DIST = "/usr/lib/python3/dist-packages"
+INSTALL = ("install Debian's ROS 1: apt-get install ros-core python3-rospy python3-rosbag "
+           "python3-geometry-msgs python3-nav-msgs (`make system-deps` does it)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ros_env(tmp_path_factory):
+    """A running roscore on a free port; yields the environment for ROS processes."""
+    roscore = shutil.which("roscore")
+    if roscore is None:
+        pytest.fail(f"roscore not found: {INSTALL}")
+    port = _free_port()
+    home = tmp_path_factory.mktemp("ros_home")
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOME=str(home),
+               ROS_IP="127.0.0.1", PYTHONUNBUFFERED="1")
+    env.pop("ROS_HOSTNAME", None)
+    proc = subprocess.Popen([roscore, "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            master.getPid("/test")
+            break
+        except OSError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                err = proc.stderr.read().decode(errors="replace")[-500:] if proc.poll() else ""
+                proc.kill()
+                pytest.fail(f"roscore did not start on port {port}: {err}")
+            time.sleep(0.2)
+    yield env
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(10)
+    except (subprocess.TimeoutExpired, ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+
+
+def _start(args, env, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env,
+                            stdout=kw.pop("stdout", subprocess.PIPE),
+                            stderr=kw.pop("stderr", subprocess.PIPE), text=True, **kw)
+
+
+def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 10) -> str:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    return (out or "") + (err or "")
+
+
+def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 20) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if proc.poll() is not None:
+            raise AssertionError(f"helper exited early: {_stop(proc)}")
+        assert time.monotonic() < deadline, f"timed out waiting for {path}"
+        time.sleep(0.05)
+
+
+def _messages(file: FsPath, topic: str) -> list[dict]:
+    if not file.exists():
+        return []
+    return [m for m in map(json.loads, file.read_text().splitlines()) if m["topic"] == topic]
+
+
+@pytest.fixture(scope="module")
+def session_file(tmp_path_factory) -> FsPath:
+    """A 12.6 s baseline run recorded through `eval --record`."""
+    from app.__main__ import main
+
+    out = tmp_path_factory.mktemp("sessions") / "run.session.jsonl"
+    assert main(["eval", "--path", str(STRAIGHT), "--record", str(out)]) == 0
+    return out
+
+
+# ---------------------------------------------------------------------------------- replay
+def test_replay_publishes_the_recorded_twists_at_50hz(ros_env, session_file, tmp_path):
+    session = load_session(session_file)
+    echo_out, ready = tmp_path / "echo.jsonl", tmp_path / "ready"
+    echo = _start(["-m", "app.ros.probe", "echo", "/cmd_vel", "/cmd_vel_follower",
+                   "--out", str(echo_out), "--ready", str(ready), "--duration", "60"], ros_env)
+    poses = _start(["-m", "app.ros.probe", "poses", "--duration", "60"], ros_env)
+    try:
+        _wait_file(ready, echo)
+        replay = subprocess.run([sys.executable, "-m", "app", "drive", "replay",
+                                 str(session_file), "--end", "4"], cwd=ROOT, env=ros_env,
+                                capture_output=True, text=True, timeout=60)
+        assert replay.returncode == 0, replay.stderr
+        time.sleep(0.3)
+    finally:
+        _stop(echo)
+        _stop(poses)
+    n = int((session.t <= 4.0 + 1e-9).sum())
+    assert n == 200
+    for topic, recorded in (("/cmd_vel", session.cmd_ego), ("/cmd_vel_follower",
+                                                           session.cmd_follower)):
+        msgs = _messages(echo_out, topic)
+        got = [(m["v"], m["w"]) for m in msgs]
+        assert got[:n] == [tuple(r) for r in recorded[:n]], topic
+        assert all(m["vy"] == 0.0 for m in msgs)
+        assert got[n:] and all(g == (0.0, 0.0) for g in got[n:]), "zeros on exit"
+        recv = np.array([m["recv"] for m in msgs[:n]])
+        rate = (n - 1) / (recv[-1] - recv[0])
+        assert abs(rate - 50.0) <= 2.5, f"{topic} at {rate:.2f} Hz"
+
+
+def test_watchdog_zeroes_commands_when_poses_stop(ros_env, session_file, tmp_path):
+    echo_out, ready, stamp = tmp_path / "echo.jsonl", tmp_path / "ready", tmp_path / "stamp"
+    echo = _start(["-m", "app.ros.probe", "echo", "/cmd_vel", "/cmd_vel_follower",
+                   "--out", str(echo_out), "--ready", str(ready), "--duration", "60"], ros_env)
+    try:
+        _wait_file(ready, echo)
+        drive = _start(["-m", "app", "drive", "replay", str(session_file), "--loop"], ros_env)
+        time.sleep(1.0)  # the replay waits for the poses
+        poses = _start(["-m", "app.ros.probe", "poses", "--duration", "2.5", "--linger", "60",
+                        "--stamp-file", str(stamp)], ros_env)
+        _wait_file(stamp, poses, timeout=30)
+        last_pose = json.loads(stamp.read_text())["last_publish_wall"]
+        time.sleep(1.0)
+        assert drive.poll() is None, _stop(drive)
+        log = _stop(drive, signal.SIGINT)  # Ctrl-C
+        assert drive.returncode in (0, 130), log
+        assert "watchdog" in log
+        time.sleep(0.3)
+        _stop(poses)
+    finally:
+        _stop(echo)
+    msgs = _messages(echo_out, "/cmd_vel")
+    moving = [m for m in msgs if m["v"] != 0.0 and m["wall"] < last_pose]
+    assert len(moving) > 40, "the replay drove while poses arrived"
+    late = [m for m in msgs if m["wall"] > last_pose + 0.2 + 0.1]
+    assert len(late) > 30 and all(m["v"] == 0.0 and m["w"] == 0.0 for m in late)
+    # Still publishing zeros at 50 Hz while stopped, and the last messages are zeros.
+    stopped = [m["recv"] for m in late]
+    assert (len(stopped) - 1) / (stopped[-1] - stopped[0]) == pytest.approx(50.0, rel=0.1)
+    for topic in ("/cmd_vel", "/cmd_vel_follower"):
+        assert all(m["v"] == 0.0 for m in _messages(echo_out, topic)[-3:])
+
+
+# ------------------------------------------------------------------------------------ sim
+def test_sim_mode_obeys_cmd_vel_from_a_separate_rospy_process(ros_env, tmp_path):
+    record = tmp_path / "sim.session.jsonl"
+    sim = _start(["-m", "app", "drive", "sim", "--path", str(STRAIGHT), "--record",
+                  str(record)], ros_env)
+    try:
+        out = tmp_path / "twist.json"
+        twist = subprocess.run([sys.executable, "-m", "app.ros.probe", "twist", "--v", "0.3",
+                                "--follower", "--duration", "2", "--after", "2",
+                                "--watch-out", str(out)], cwd=ROOT, env=ros_env,
+                               capture_output=True, text=True, timeout=60)
+        assert twist.returncode == 0, twist.stdout + twist.stderr
+        assert sim.poll() is None, _stop(sim)
+    finally:
+        log = _stop(sim, signal.SIGINT)
+    r = json.loads(out.read_text())
+    moved = r["at_stop"][0] - r["before"][0]
+    assert 0.45 < moved < 0.65, f"ego moved {moved:.3f} m in 2 s at 0.3 m/s"
+    assert abs(r["at_stop"][1] - r["before"][1]) < 0.05
+    # The command watchdog: after the commands stop, the robot stops (its wheel servo
+    # overshoots a few cm and settles within about a second).
+    assert abs(r["after"][0] - r["at_stop"][0]) < 0.12
+    trace = [(t, x) for t, x, _ in r["trace"] if t > r["t_stop"] + 1.3]
+    assert trace and max(x for _, x in trace) - min(x for _, x in trace) < 0.005
+    # The sim recorded the commands it obeyed.
+    assert "recorded" in log
+    s = load_session(record)
+    driven = s.cmd_ego[:, 0] > 0
+    assert s.complete and 95 <= driven.sum() <= 115
+    np.testing.assert_allclose(s.cmd_ego[driven, 0], 0.3)
+    np.testing.assert_allclose(s.cmd_follower[driven, 0], 0.3)
+
+
+def test_live_mode_drives_the_simulated_robots_through_ros(ros_env, tmp_path):
+    """The deployment loop (baseline on mocap poses) against the simulator as the robots."""
+    sim = _start(["-m", "app", "drive", "sim", "--path", str(STRAIGHT)], ros_env)
+    record = tmp_path / "live.session.jsonl"
+    try:
+        live = subprocess.run([sys.executable, "-m", "app", "drive", "live", "--path",
+                               str(STRAIGHT), "--controller", "baseline", "--duration", "3",
+                               "--record", str(record)], cwd=ROOT, env=ros_env,
+                              capture_output=True, text=True, timeout=90)
+        assert live.returncode == 0, live.stderr
+        assert sim.poll() is None, _stop(sim)
+    finally:
+        _stop(sim, signal.SIGINT)
+    s = load_session(record)
+    assert s.complete and len(s) == 150 and s.header["source"] == "drive-live"
+    assert s.progress[-1] > 0.5, "the payload advanced along the path"
+    assert np.abs(s.errors[:, 2]).max() < 0.05
+    assert (np.abs(s.cmd_ego) <= [1.0, 5.0]).all()
+    np.testing.assert_allclose(s.cmd_ego, s.action[:, :2])
+
+
+# ------------------------------------------------------------------------------ no master
+def test_drive_without_a_master_says_so(tmp_path, session_file):
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{_free_port()}",
+               ROS_HOME=str(tmp_path))
+    r = subprocess.run([sys.executable, "-m", "app", "drive", "replay", str(session_file),
+                        "--wait", "1"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "no ROS master" in r.stderr
+
+
+def test_drive_without_rospy_says_how_to_install(monkeypatch, session_file, capsys):
+    from app.ros import drive, env
+
+    for name in ("rospy", "rosgraph", "geometry_msgs", "geometry_msgs.msg"):
+        monkeypatch.setitem(sys.modules, name, None)
+    monkeypatch.setattr(env, "ROS_PYTHON_DIRS", ())
+    assert drive.main(["replay", str(session_file)]) == 2
+    err = capsys.readouterr().err
+    assert "needs rospy" in err and "apt install" in err
+
+
+def test_drive_help_is_useful(capsys):
+    from app.ros import drive
+
+    with pytest.raises(SystemExit):
+        drive.main(["--help"])
+    out = capsys.readouterr().out
+    for word in ("replay", "live", "sim", "/cmd_vel"):
+        assert word in out
+    with pytest.raises(SystemExit):
+        drive.main(["live", "--help"])
+    assert "--watchdog" in capsys.readouterr().out
+
+
+def test_limits_and_watchdog():
+    from app.ros.safety import TwistLimits, Watchdog
+
+    lim = TwistLimits()
+    assert lim.clamp(3.0, -9.0) == (1.0, -5.0)
+    assert lim.clamp(float("nan"), 1.0) == (0.0, 0.0)
+    assert TwistLimits(0.5, 1.0).clamp(0.7, 0.3) == (0.5, 0.3)
+    with pytest.raises(ValueError):
+        TwistLimits(2.0, 1.0)
+    clock = [0.0]
+    dog = Watchdog(["a", "b"], 0.2, clock=lambda: clock[0])
+    assert dog.stale() == ["a", "b"]
+    dog.feed("a")
+    dog.feed("b")
+    clock[0] = 0.19
+    assert dog.ok()
+    dog.feed("b")
+    clock[0] = 0.21
+    assert dog.stale() == ["a"]
+
+
+# ------------------------------------------------------------------ exports read back
+def _events_session(tmp_path) -> FsPath:
+    from app.control.baseline import BaselineController
+    from app.episode import Episode, sim_config_for
+    from app.paths import Path
+    from app.session.recorder import Recorder
+    from app.sim.world import World
+    from app.task import TaskConfig
+
+    path = Path.from_file(STRAIGHT)
+    ep = Episode(World(sim_config_for(path)), path, BaselineController(path),
+                 TaskConfig.for_evaluation(path))
+    file = tmp_path / "ev.session.jsonl"
+    rec = Recorder(file)
+    rec.attach(ep)
+    for k in range(150):
+        if k == 30:
+            ep.world.set_ground_friction(0.5)
+        if k == 60:
+            ep.world.set_leg_height("mid")
+            ep.event("leg_height", value="mid")
+        if k == 90:
+            ep.set_path(Path(path.points[::2], "half"))
+        ep.step()
+    rec.close()
+    return file
+
+
+def _expected(s) -> dict:
+    n = len(s)
+    counts = {t: n for t in ("/cmd_vel", "/cmd_vel_follower", "/mocap_node/DiabloEgo/pose",
+                             "/mocap_node/DiabloFollower/pose", "/mocap_node/Box/pose",
+                             "/diablo_pair/action", "/diablo_pair/errors",
+                             "/diablo_pair/observation", "/ego/diablo/MotionCmd",
+                             "/follower/diablo/MotionCmd")}
+    counts["/path"] = 1 + sum(e.kind == "path" for e in s.events)
+    counts["/diablo_pair/events"] = len(s.events)
+    return counts
+
+
+ROSBAG_READER = r"""
+import json, sys
+import rosbag
+out = {"counts": {}, "types": {}, "cmd": [], "cmdf": [], "box": [], "action": [],
+       "up": [], "events": [], "stamps": []}
+with rosbag.Bag(sys.argv[1]) as bag:
+    info = bag.get_type_and_topic_info().topics
+    out["types"] = {k: v.msg_type for k, v in info.items()}
+    for topic, msg, t in bag.read_messages():
+        out["counts"][topic] = out["counts"].get(topic, 0) + 1
+        if topic == "/cmd_vel":
+            out["cmd"].append([msg.linear.x, msg.angular.z])
+        elif topic == "/cmd_vel_follower":
+            out["cmdf"].append([msg.linear.x, msg.angular.z])
+        elif topic == "/mocap_node/Box/pose":
+            p, q = msg.pose.position, msg.pose.orientation
+            out["box"].append([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
+            out["stamps"].append(msg.header.stamp.to_sec())
+            assert msg.header.frame_id == "world"
+        elif topic == "/diablo_pair/action":
+            out["action"].append(list(msg.data))
+        elif topic == "/ego/diablo/MotionCmd":
+            out["up"].append(msg.value.up)
+        elif topic == "/diablo_pair/events":
+            out["events"].append(json.loads(msg.data)["kind"])
+print(json.dumps(out))
+"""
+
+
+def _ros_python() -> tuple[list[str], dict]:
+    """Debian's own python with its rosbag, or ours with Debian's packages on the path."""
+    if os.path.exists("/usr/bin/python3"):
+        probe = subprocess.run(["/usr/bin/python3", "-c", "import rosbag"],
+                               capture_output=True)
+        if probe.returncode == 0:
+            return ["/usr/bin/python3"], dict(os.environ)
+    env = dict(os.environ, PYTHONPATH=ROS_DIST)
+    return [sys.executable], env
+
+
+def _quat_yaw(q) -> float:
+    return rpy({"x": q[0], "y": q[1], "z": q[2], "w": q[3]})[2]
+
+
+def test_exported_bag_reads_back_with_ros_rosbag(tmp_path):
+    s = load_session(_events_session(tmp_path))
+    out = tmp_path / "ev.bag"
+    result = export_session(s.file, "bag", out)
+    assert result["messages"] == _expected(s)
+    cmd, env = _ros_python()
+    r = subprocess.run([*cmd, "-c", ROSBAG_READER, str(out)], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode == 0, f"ROS's rosbag could not read the bag ({INSTALL}): {r.stderr}"
+    got = json.loads(r.stdout)
+    assert got["counts"] == _expected(s)
+    assert got["types"]["/cmd_vel"] == "geometry_msgs/Twist"
+    assert got["types"]["/mocap_node/Box/pose"] == "geometry_msgs/PoseStamped"
+    assert got["types"]["/path"] == "nav_msgs/Path"
+    assert got["types"]["/ego/diablo/MotionCmd"] == "motion_msgs/MotionCtrl"
+    np.testing.assert_array_equal(np.array(got["cmd"]), s.cmd_ego)
+    np.testing.assert_array_equal(np.array(got["cmdf"]), s.cmd_follower)
+    box = np.array(got["box"])
+    np.testing.assert_array_equal(box[:, :3], s.payload[:, :3])
+    yaw = np.array([_quat_yaw(q) for q in box[:, 3:]])
+    np.testing.assert_allclose(yaw, s.payload[:, 5], atol=1e-9)
+    np.testing.assert_allclose(np.array(got["action"]), s.action, atol=1e-6)  # float32
+    np.testing.assert_allclose(np.diff(got["stamps"]), 0.02, atol=1e-6)
+    assert got["up"][0] == 1.0 and got["up"][-1] == 0.5  # max height, then mid
+    assert got["events"] == [e.kind for e in s.events]
+
+
+def test_exported_mcap_reads_back_with_rosbags(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    s = load_session(_events_session(tmp_path))
+    out = tmp_path / "ev.mcap"
+    result = export_session(s.file, "mcap", out)
+    assert result["messages"] == _expected(s)
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    cmd, box, motion, errors, paths = [], [], [], [], []
+    with AnyReader([out]) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            types[conn.topic] = conn.msgtype
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == "/cmd_vel":
+                cmd.append([msg.linear.x, msg.angular.z])
+            elif conn.topic == "/mocap_node/Box/pose":
+                p = msg.pose.position
+                box.append([p.x, p.y, p.z])
+                assert msg.header.frame_id == "world"
+            elif conn.topic == "/follower/diablo/MotionCmd":
+                motion.append([msg.value.forward, msg.value.left, msg.value.up,
+                               msg.mode_mark])
+            elif conn.topic == "/diablo_pair/errors":
+                errors.append(list(msg.data))
+                assert msg.layout.dim[0].label.startswith("paper_cte,paper_he")
+            elif conn.topic == "/path":
+                paths.append(len(msg.poses))
+    assert counts == _expected(s)
+    assert types["/cmd_vel"] == "geometry_msgs/msg/Twist"
+    assert types["/ego/diablo/MotionCmd"] == "motion_msgs/msg/MotionCtrl"
+    np.testing.assert_array_equal(np.array(cmd), s.cmd_ego)
+    np.testing.assert_array_equal(np.array(box), s.payload[:, :3])
+    motion = np.array(motion, dtype=float)
+    np.testing.assert_array_equal(motion[:, :2], s.cmd_follower)
+    assert not motion[:, 3].any()
+    np.testing.assert_allclose(np.array(errors)[:, :4], s.errors, atol=1e-6)
+    assert paths == [len(p) for _, _, p, _ in s.paths()]

@@ -1,0 +1,607 @@
+"""The browser app below the browser: the physics runner, teleop, the scene's robot view, the
+control lock with real websocket clients, and bad input from clients (server-level calls
+into the same callbacks the GUI uses). None of it needs a trained policy."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import threading
+import time
+from pathlib import Path as FsPath
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+import pytest
+import viser
+from viser import UploadedFile
+
+from app import geometry
+from app.episode import Episode, sim_config_for
+from app.paths import MAX_PATH_BYTES, Path, straight
+from app.sim.world import World
+from app.task import TaskConfig
+from app.ui.actions import UserError
+from app.ui.clients import ControlLock, NotInControl
+from app.ui.drawing import PathDrawer, ground_point
+from app.ui.runner import JOINTS, RunnerError, SimRunner
+from app.ui.server import App, main
+from app.ui.teleop import TeleopConfig, TeleopController
+from app.ui.wsclient import BackgroundClients
+
+ROOT = FsPath(__file__).resolve().parents[1]
+
+
+def wait_for(cond, timeout: float = 10.0, what: str = "condition"):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def ev(cid, value=None):
+    """A GUI event as viser hands it to a callback."""
+    return SimpleNamespace(client_id=cid, client=None, target=SimpleNamespace(value=value))
+
+
+@pytest.fixture()
+def straight_path():
+    return Path(straight(5.0), "straight")
+
+
+@pytest.fixture()
+def runner(straight_path, tmp_path):
+    r = SimRunner(straight_path, policy_file=str(tmp_path / "missing.pt")).start()
+    yield r
+    r.stop()
+
+
+@pytest.fixture()
+def app(tmp_path):
+    paths_dir = tmp_path / "paths"
+    paths_dir.mkdir()
+    for name in ("straight_5m.csv", "lane_change.csv"):
+        shutil.copy(ROOT / "paths" / name, paths_dir / name)
+    a = App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+            policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
+            verbose=False, load_policy_async=False).start()
+    yield a
+    a.stop()
+
+
+def connect(app, n_before: int) -> tuple[BackgroundClients, int]:
+    """A headless websocket client; returns it and its client id."""
+    c = BackgroundClients(f"ws://127.0.0.1:{app.port}", 1).start()
+    wait_for(lambda: len(app.panels) > n_before, what="the client to connect")
+    cid = max(app.panels)
+    wait_for(lambda: app.panels[cid]._owner_state is not None, what="its panel")
+    return c, cid
+
+
+# ------------------------------------------------------------------------------- runner
+def test_runner_runs_in_real_time_and_obeys_run_controls(runner):
+    assert runner.submit(lambda r: threading.current_thread().name).result(5) == "physics"
+    runner.set_mode("baseline").result(5)
+    runner.play().result(5)
+    t0 = time.perf_counter()
+    time.sleep(1.0)
+    snap = runner.snapshot
+    wall = time.perf_counter() - t0
+    assert snap.running and snap.mode == "baseline"
+    assert abs(snap.time - wall) < 0.3
+    assert snap.progress > 0.1
+    runner.pause().result(5)
+    frozen = runner.snapshot.time
+    time.sleep(0.2)
+    assert runner.snapshot.time == frozen and not runner.snapshot.running
+    runner.step_once().result(5)
+    assert runner.snapshot.time == pytest.approx(frozen + 0.02)
+    assert runner.snapshot.steps == snap.steps + (runner.snapshot.steps - snap.steps)
+    # Speed is clamped to 0.25x-4x; a non-number is refused.
+    runner.set_speed(100).result(5)
+    assert runner.snapshot.speed == 4.0
+    runner.set_speed(0.0).result(5)
+    assert runner.snapshot.speed == 0.25
+    with pytest.raises(RunnerError):
+        runner.set_speed(float("nan"))
+    runner.set_speed(2.0).result(5)
+    runner.play().result(5)
+    t0, s0 = time.perf_counter(), runner.snapshot.time
+    time.sleep(0.5)
+    rate = (runner.snapshot.time - s0) / (time.perf_counter() - t0)
+    assert 1.4 < rate < 2.3
+    runner.pause().result(5)
+    runner.reset().result(5)
+    snap = runner.snapshot
+    assert snap.time == 0.0 and snap.metrics["samples"] == 0
+    assert len(runner.history()) == 0
+    stats = runner.stats_dict()
+    assert stats["steps"] > 50
+    assert stats["missed_deadline_fraction"] < 0.2
+    assert 0.0 < stats["physics_cpu_share"] < 1.0
+
+
+def test_snapshot_is_a_copy(runner):
+    runner.set_mode("baseline").result(5)
+    snap = runner.snapshot
+    pos = snap.payload_pos.copy()
+    runner.play().result(5)
+    wait_for(lambda: runner.snapshot.time > 0.3)
+    assert np.array_equal(snap.payload_pos, pos)
+    assert runner.snapshot.payload_pos[0] > pos[0]
+    assert snap.joints.shape == (2, len(JOINTS))
+
+
+def test_a_dropped_payload_pauses_and_says_why(runner):
+    runner.set_mode("baseline").result(5)
+
+    def knock_off(r):
+        m, d = r.world.model, r.world.data
+        a = m.jnt_qposadr[m.joint("payload").id]
+        d.qpos[a:a + 3] = [d.qpos[a], d.qpos[a + 1] + 1.5, 0.1]
+        mujoco.mj_forward(m, d)
+
+    runner.call(knock_off)
+    runner.play().result(5)
+    wait_for(lambda: not runner.snapshot.running, what="the run to pause")
+    snap = runner.snapshot
+    assert snap.pause_reason.startswith("Payload dropped")
+    assert snap.dropped and snap.drops == 1
+    with pytest.raises(RunnerError, match="Reset"):
+        runner.play().result(5)
+    runner.reset().result(5)
+    assert not runner.snapshot.dropped
+    runner.play().result(5)
+    assert runner.snapshot.running
+
+
+def test_policy_and_external_modes_say_why_they_are_unavailable(runner):
+    snap = runner.snapshot
+    assert "no policy file" in snap.policy_error and "\n" not in snap.policy_error
+    assert snap.mode == "baseline"
+    with pytest.raises(RunnerError, match="Policy unavailable"):
+        runner.set_mode("policy").result(5)
+    with pytest.raises(RunnerError, match="needs the ROS bridge"):
+        runner.set_mode("external").result(5)
+    with pytest.raises(RunnerError):
+        runner.set_mode("warp").result(5)
+    assert runner.snapshot.mode == "baseline"
+
+
+def test_disturbances_reach_mujoco(runner):
+    w = runner.world
+    runner.set_ground_friction(0.3).result(5)
+    runner.set_payload_friction(0.45).result(5)
+    assert w.model.geom_friction[w.model.geom("ground").id, 0] == pytest.approx(0.3)
+    assert w.model.geom_friction[w.model.geom("payload").id, 0] == pytest.approx(0.45)
+    bid = runner.add_bump_ahead(1.0, 0.02).result(5)
+    b = w.bumps[bid]
+    assert b.height == pytest.approx(0.02)
+    assert b.x == pytest.approx(runner.snapshot.progress + 1.0 + 0.0, abs=0.05)
+    runner.set_payload("S2").result(5)
+    assert np.allclose(w.model.geom_size[w.model.geom("payload").id], [0.5, 0.04, 0.1])
+    runner.set_payload(None, size=(1.2, 0.1, 0.05), mass=1.3).result(5)
+    assert runner.snapshot.payload_name == "custom"
+    assert w.model.body_mass[w.model.body("payload").id] == pytest.approx(1.3)
+    runner.set_leg_height("mid", "follower").result(5)
+    assert runner.snapshot.leg_targets == (pytest.approx(0.27), pytest.approx(0.14))
+    runner.set_noise(True).result(5)
+    assert runner.episode.task.config.obs_noise == pytest.approx(0.05)
+    runner.push_start("payload", runner.snapshot.payload_pos).result(5)
+    runner.push_move(runner.snapshot.payload_pos + [0, 0.3, 0]).result(5)
+    runner.set_mode("idle").result(5)
+    runner.step_once().result(5)
+    fy = w.data.xfrc_applied[w.model.body("payload").id, 1]
+    assert fy > 10.0
+    runner.push_end().result(5)
+    assert not w.data.xfrc_applied.any()
+
+
+# ------------------------------------------------------------------------------- teleop
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _inp(poses=None):
+    poses = np.array([[0.275, 0, 0], [-0.275, 0, 0], [0, 0, 0]]) if poses is None else poses
+    return SimpleNamespace(poses=poses, obs=np.zeros(17), time=0.0, path=None)
+
+
+def test_teleop_holds_for_the_timeout_then_stops_with_ramps():
+    clock = FakeClock()
+    t = TeleopController(TeleopConfig(max_v=0.4, max_w=0.8), clock=clock)
+    t.drive(1.0, 0.0)
+    cmds = []
+    for _ in range(20):  # 0.4 s: the drive stays on, the command ramps at 1 m/s^2
+        cmds.append(t.act(_inp())[0])
+        clock.t += 0.02
+    assert cmds[0] == pytest.approx(0.02)
+    assert cmds[-1] == pytest.approx(0.4)
+    assert np.all(np.diff(cmds) >= -1e-12)
+    clock.t = 0.51  # no refresh within 0.5 s: stop (ramping down)
+    v = [t.act(_inp())[0] for _ in range(25)]
+    assert v[0] == pytest.approx(0.38) and v[-1] == pytest.approx(0.0)
+    # A held drag does not time out until released.
+    t.drive(0.0, 1.0, hold=True)
+    clock.t += 10.0
+    assert t.act(_inp())[1] > 0.0
+    t.release()
+    for _ in range(30):
+        out = t.act(_inp())
+    assert out[1] == pytest.approx(0.0)
+    # The big STOP is immediate; extreme inputs are clamped.
+    t.drive(50.0, -50.0, hold=True)
+    assert t.stick == (1.0, -1.0)
+    t.act(_inp())
+    t.stop()
+    assert not t.act(_inp()).any()
+    t.set_limits(99, -3)
+    assert (t.config.max_v, t.config.max_w) == (0.5, 0.0)
+
+
+def test_teleop_keeps_formation_in_the_world():
+    path = Path(straight(5.0), "straight")
+    world = World(sim_config_for(path))
+    tele = TeleopController(TeleopConfig(max_v=0.3, max_w=0.4))
+    ep = Episode(world, path, tele, TaskConfig(time_limit=1e9))
+    start = world.planar_poses()
+    laterals = []
+    for _ in range(200):  # 4 s forward and turning left
+        tele.drive(1.0, 0.5, hold=True)
+        st = ep.step()
+        laterals.append(st.info.dropped_lateral)
+    poses = world.planar_poses()
+    assert not world.state().dropped
+    d = math.hypot(*(poses[0, :2] - poses[1, :2]))
+    assert abs(d - 0.55) < 0.05
+    assert math.hypot(*(poses[0, :2] - start[0, :2])) > 0.6
+    assert geometry.wrap_angle(poses[0, 2] - start[0, 2]) > 0.3  # it turned left
+    # The follower points at the ego (a trailer): little heading difference to the line.
+    rel = geometry.relative(poses[1], poses[0])
+    assert abs(math.atan2(rel[1], rel[0])) < 0.25
+
+
+def test_teleop_relative_twist_only_while_driving():
+    clock = FakeClock()
+    t = TeleopController(clock=clock)
+    t.set_follower("relative", (0.3, 0.2, -0.5))
+    out = t.act(_inp())
+    assert not out.any()  # not driving: everything stays at zero
+    t.drive(0.0, 0.0)
+    for _ in range(40):
+        out = t.act(_inp())
+    assert out[2:] == pytest.approx([0.3, 0.2, -0.5])
+    with pytest.raises(ValueError):
+        t.set_follower("sideways")
+
+
+# ------------------------------------------------------------------------------- scene
+def test_robot_view_matches_the_urdf_kinematics():
+    import yourdfpy
+
+    from app.ui.robot_view import RobotView
+
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        view = RobotView(server, "/r", JOINTS)
+        q = np.array([0.7, -1.4, 2.0, 0.5, -1.0, -0.3])
+        view.update((1.0, 2.0, 0.4), (1.0, 0.0, 0.0, 0.0), q)
+        urdf = yourdfpy.URDF.load(str(ROOT / "assets/diablo/diablo.urdf"))
+        urdf.update_cfg(q)
+        for name in JOINTS:
+            j = urdf.joint_map[name]
+            T = urdf.get_transform(j.child, j.parent)
+            frame = view._joint_frames[name]
+            R = viser.transforms.SO3(frame.wxyz).as_matrix()
+            assert np.allclose(R, T[:3, :3], atol=1e-9), name
+            assert np.allclose(frame.position, T[:3, 3], atol=1e-9), name
+        assert np.allclose(view.frame.position, (1.0, 2.0, 0.4))
+    finally:
+        server.stop()
+
+
+def test_ground_point_and_drawer():
+    assert ground_point((0, 0, 5), (0.6, 0.0, -0.8)) == pytest.approx((3.75, 0.0))
+    assert ground_point((0, 0, 5), (0, 0, 1)) is None  # looking up
+    assert ground_point((0, 0, 5), (1, 0, -1e-12)) is None  # parallel
+    assert ground_point((0, 0, 5), (1, 0, -0.01)) is None  # beyond 50 m
+    assert ground_point((0, 0, float("nan")), (0, 0, -1)) is None
+    d = PathDrawer()
+    d.start(1)
+    for p in [(0, 0), (1.5, 0.3), (3.0, 0.0)]:
+        d.add_point(p)
+    d.undo()
+    d.add_point((3.0, 0.2))
+    path = d.finish(0.1)
+    assert not d.active and path.points[0] == pytest.approx([0, 0])
+    assert path.spacing == pytest.approx(0.1, rel=0.1)
+
+
+def test_control_lock():
+    lock = ControlLock()
+    changes = []
+    lock.on_change(changes.append)
+    assert lock.connect(1) and not lock.connect(2)
+    with pytest.raises(NotInControl):
+        lock.check(2)
+    lock.take(2)
+    lock.check(2)
+    with pytest.raises(NotInControl):
+        lock.check(1)
+    with pytest.raises(NotInControl):
+        lock.check(None)
+    lock.disconnect(2)  # the driver leaves: control passes to the remaining client
+    assert lock.owner == 1
+    lock.disconnect(1)
+    assert lock.owner is None
+    assert changes == [1, 2, 1, None]
+
+
+# ------------------------------------------------------------------------------- clients
+def test_second_client_sees_the_current_state_and_must_take_control(app):
+    a = app.actions
+    c1, first = connect(app, 0)
+    try:
+        assert app.lock.owner == first
+        a.set_mode(first, "baseline")
+        a.set_ground_friction(first, 0.4)
+        a.play(first)
+        wait_for(lambda: app.runner.snapshot.time > 1.0)
+        c2, second = connect(app, 1)
+        try:
+            # It sees the world as it is now: the robots where they are, the settings.
+            def near():
+                got = c2.stats[0].positions.get("/ego")
+                now = app.runner.snapshot.bases[0][:3]
+                return got is not None and np.hypot(got[0] - now[0], got[1] - now[1]) < 0.05
+            wait_for(near, what="the late client to receive the ego's current pose")
+            assert app.runner.snapshot.bases[0][0] > 0.4
+            panel2 = app.panels[second]
+            wait_for(lambda: panel2.ground_mu.value == pytest.approx(0.4),
+                     what="its friction slider to show 0.4")
+            assert panel2._owner_state is False
+            assert panel2.ground_mu.disabled and panel2.mode_btns["idle"].disabled
+            assert not panel2.run_group.visible and panel2.take_btn.visible
+            assert "Watching" in panel2.lock_md.content
+            # It cannot drive: the server refuses, whatever the browser sends.
+            with pytest.raises(NotInControl):
+                a.set_ground_friction(second, 1.2)
+            with pytest.raises(NotInControl):
+                a.pause(second)
+            with pytest.raises(NotInControl):
+                a.drive(second, 1.0, 0.0)
+            panel2.ground_mu.value = 1.2  # as if its browser sent it anyway
+            panel2._guard(lambda cid, e: a.set_ground_friction(cid, 1.2),
+                          ("ground_mu",))(ev(second, 1.2))
+            panel2._guard(panel2._on_run)(ev(second, "Pause"))  # its Pause button
+            assert app.runner.snapshot.running
+            assert app.runner.world.config.ground_friction == pytest.approx(0.4)
+            wait_for(lambda: panel2.ground_mu.value == pytest.approx(0.4),
+                     what="its slider to be put back")
+            # Taking control (the button's callback) moves the lock.
+            panel2._guard(lambda cid, e: panel2._take(cid))(ev(second))
+            assert app.lock.owner == second
+            a.set_ground_friction(second, 1.2)
+            assert app.runner.world.config.ground_friction == pytest.approx(1.2)
+            with pytest.raises(NotInControl):
+                a.set_ground_friction(first, 0.3)
+            wait_for(lambda: app.panels[first]._owner_state is False)
+            wait_for(lambda: panel2._owner_state is True)
+            assert not panel2.ground_mu.disabled
+        finally:
+            c2.stop()
+        # The driver left: control goes back to the remaining client.
+        wait_for(lambda: app.lock.owner == first, what="control to be released")
+        assert app.runner.alive and not app.ui_errors
+    finally:
+        c1.stop()
+
+
+def test_bad_input_leaves_the_app_running_and_consistent(app, tmp_path):
+    a = app.actions
+    c1, cid = connect(app, 0)
+    panel = app.panels[cid]
+    notes = []
+    panel.notify = lambda title, body, color="red": notes.append((title, body))
+    try:
+        before = app.runner.snapshot.path
+        # Unparsable, wrongly shaped and oversized uploads: a notification, nothing changes.
+        for name, content in [("junk.csv", b"\xff\xfe\x00garbage"),
+                              ("words.csv", b"x,y\n1,2\nthree,4\n"),
+                              ("one.csv", b"x,y\n1,2\n"),
+                              ("header.csv", b"a,b\n1,2\n3,4\n"),
+                              ("big.csv", b"x,y\n" + b"0" * (MAX_PATH_BYTES + 1))]:
+            with pytest.raises(UserError):
+                a.upload_path(cid, name, content)
+            panel._guard(panel._on_upload)(ev(cid, UploadedFile(name, content)))
+            assert notes[-1][0] == "Not done" and name in notes[-1][1]
+            assert "\n" not in notes[-1][1]
+        assert app.runner.snapshot.path is before
+        # A good upload works.
+        panel._guard(panel._on_upload)(ev(cid, UploadedFile("ok.csv", b"x,y\n0,0\n1,0\n2,0.1\n")))
+        assert app.runner.snapshot.path.source == "ok.csv"
+        before = app.runner.snapshot.path
+
+        # A one-point drawing cannot be finished; a ray into the sky adds nothing.
+        panel._guard(lambda c, e: a.draw_start(c))(ev(cid))
+        a.draw_click(cid, (0, 0, 5), (0.1, 0.0, -1.0))
+        with pytest.raises(UserError, match="two points"):
+            a.draw_finish(cid, "dense (0.005 m)")
+        panel._guard(panel._on_draw)(ev(cid, "Finish"))
+        assert "two points" in notes[-1][1]
+        with pytest.raises(UserError):
+            a.draw_click(cid, (0, 0, 5), (0.0, 0.0, 1.0))
+        with pytest.raises(UserError):
+            a.draw_finish(cid, "wiggly")
+        assert app.drawer.active and len(app.drawer.points) == 1
+        assert app.runner.snapshot.path is before
+
+        # Extreme slider values are clamped (what a tampered browser could send).
+        g = panel._guard
+        g(lambda c, e: a.set_ground_friction(c, e.target.value))(ev(cid, 1e9))
+        g(lambda c, e: a.set_payload_friction(c, e.target.value))(ev(cid, -3.0))
+        g(lambda c, e: a.set_speed(c, e.target.value))(ev(cid, 1e6))
+        g(lambda c, e: a.set_leg_height(c, e.target.value, "ego"))(ev(cid, 9.0))
+        g(lambda c, e: a.set_bump_height(c, e.target.value))(ev(cid, 99.0))
+        g(lambda c, e: a.set_teleop_limits(c, max_v=e.target.value))(ev(cid, 1e3))
+        for s in panel.rel:
+            s.value = 40.0
+        g(panel._on_relative)(ev(cid))
+        snap = app.runner.snapshot
+        w = app.runner.world
+        assert w.model.geom_friction[w.model.geom("ground").id, 0] == 2.0
+        assert w.model.geom_friction[w.model.geom("payload").id, 0] == 0.05
+        assert snap.speed == 4.0 and snap.leg_targets[0] == pytest.approx(0.27)
+        assert snap.teleop_max[0] == 0.5 and snap.relative_twist == (0.5, 0.5, 1.0)
+        assert a.bump_height == 0.05
+        bid = a.bump_ahead(cid)
+        assert w.bumps[bid].height == pytest.approx(0.05)
+        # Not-a-number is refused and the widget put back.
+        n = len(notes)
+        panel.ground_mu.value = float("nan")
+        g(lambda c, e: a.set_ground_friction(c, e.target.value), ("ground_mu",))(
+            ev(cid, float("nan")))
+        assert len(notes) == n + 1
+        assert w.model.geom_friction[w.model.geom("ground").id, 0] == 2.0
+        assert panel.ground_mu.value == 2.0
+        for bad in ("../../etc/passwd", "nope.csv"):
+            with pytest.raises(UserError):
+                a.load_path(cid, bad)
+        with pytest.raises(UserError):
+            a.set_payload(cid, "S9")
+        with pytest.raises(UserError):
+            a.remove_bump(cid, "x")
+        with pytest.raises(UserError):
+            a.set_leg_height(cid, 0.2, "both legs")
+        assert app.runner.alive and not app.ui_errors
+
+        # A second client, then the drawing client leaves mid-drawing.
+        c2, other = connect(app, 1)
+        try:
+            a.draw_click(cid, (1, 0, 5), (0.0, 0.1, -1.0))
+            assert len(app.drawer.points) == 2
+            wait_for(lambda: app.server.scene.get_handle_by_name("/draft/points") is not None)
+            c1.stop()
+            wait_for(lambda: app.lock.owner == other, what="control to pass on")
+            assert not app.drawer.active and app.drawer.points == []
+            wait_for(lambda: app.server.scene.get_handle_by_name("/draft/points") is None,
+                     what="the draft to disappear")
+            assert app.runner.snapshot.path is before
+            assert app.runner.alive and not app.ui_errors
+            app.actions.play(other)
+            wait_for(lambda: app.runner.snapshot.time > 0.2)
+        finally:
+            c2.stop()
+    finally:
+        c1.stop()
+
+
+def test_path_tools_save_load_place_and_bumps(app, tmp_path):
+    a = app.actions
+    c1, cid = connect(app, 0)
+    try:
+        assert a.list_paths() == ["lane_change.csv", "straight_5m.csv"]
+        p = a.load_path(cid, "lane_change.csv")
+        assert app.runner.snapshot.path is p
+        snap = app.runner.snapshot
+        assert np.hypot(*(snap.payload_pos[:2] - p.points[0])) < 0.05
+        target = a.save_path(cid, "../My Path!")
+        assert target.name == "my_path.csv" and target.parent == a.paths_dir
+        assert Path.from_file(target).points == pytest.approx(p.points)
+        with pytest.raises(UserError, match="exists"):
+            a.save_path(cid, "my path")
+        with pytest.raises(UserError):
+            a.save_path(cid, "///")
+        # A bump where the user clicks, across the path there.
+        a.arm_bump_click(cid)
+        x0, y0 = p.points[300]
+        bid = a.bump_click(cid, (x0, y0, 4.0), (0.0, 0.0, -1.0))
+        b = app.runner.world.bumps[bid]
+        assert (b.x, b.y) == pytest.approx((x0, y0))
+        assert b.yaw == pytest.approx(p.tangent_yaw[p.nearest_index((x0, y0))])
+        with pytest.raises(UserError):  # one click per arming
+            a.bump_click(cid, (x0, y0, 4.0), (0.0, 0.0, -1.0))
+        bid2 = a.bump_ahead(cid)
+        panel = app.panels[cid]
+        wait_for(lambda: len(panel.bump_dd.options) == 2, what="the bump list")
+        panel.bump_dd.value = panel.bump_dd.options[0]
+        panel._guard(panel._on_bump_remove)(ev(cid, "Remove"))
+        assert set(app.runner.world.bumps) == {bid2}
+        wait_for(lambda: app.server.scene.get_handle_by_name(f"/bumps/{bid}") is None)
+        panel._guard(panel._on_bump_remove)(ev(cid, "Clear all"))
+        assert not app.runner.world.bumps
+        # Payload presets and a custom one, through the panel.
+        panel.payload_dd.value = "custom"
+        panel.payload_size.value = (1.0, 0.12, 0.05)
+        panel.payload_mass.value = 2.5
+        panel._guard(panel._on_payload)(ev(cid))
+        m = app.runner.world.model
+        assert np.allclose(m.geom_size[m.geom("payload").id], [0.5, 0.06, 0.025])
+        panel._guard(panel._on_leg_both)(ev(cid, "mid 0.14"))
+        assert app.runner.snapshot.leg_targets == (pytest.approx(0.14), pytest.approx(0.14))
+        a.place_at_start(cid)
+        assert not app.runner.snapshot.running
+    finally:
+        c1.stop()
+
+
+def test_keyboard_and_pad_drive_manual_mode(app):
+    a = app.actions
+    c1, cid = connect(app, 0)
+    try:
+        panel = app.panels[cid]
+        drive = panel._guard(lambda c, e: panel._drive(c, 1.0, 0.0))  # the W key's callback
+        drive(SimpleNamespace(client_id=cid))
+        wait_for(lambda: app.runner.snapshot.mode == "manual" and app.runner.snapshot.running
+                 and app.runner.snapshot.teleop_stick == (1.0, 0.0), what="driving")
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:  # auto-repeat every 0.1 s keeps it going
+            drive(SimpleNamespace(client_id=cid))
+            time.sleep(0.1)
+        assert app.runner.snapshot.ego_twist[0] > 0.1
+        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=2.0,
+                 what="the drive to time out")
+        wait_for(lambda: abs(app.runner.snapshot.ego_twist[0]) < 1e-6, timeout=3.0,
+                 what="the robots to stop")
+        panel._guard(panel._on_pad)(ev(cid, "◀"))  # a pad press drives for one timeout
+        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 1.0))
+        panel._guard(lambda c, e: a.stop(c))(ev(cid))  # STOP
+        assert app.runner.snapshot.teleop_stick == (0.0, 0.0)
+        assert app.runner.call(lambda r: not r.teleop.act(r.episode.control_input()).any())
+    finally:
+        c1.stop()
+
+
+# ------------------------------------------------------------------------------- CLI, bench
+@pytest.mark.parametrize("argv, words", [
+    (["--port", "eighty"], "invalid int"),
+    (["--port", "70000"], "--port"),
+    (["--bogus"], "unrecognized"),
+    (["--path", "no/such.csv"], "file not found"),
+])
+def test_serve_cli_errors_are_one_line(argv, words, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error:") and words in err
+
+
+def test_ui_bench_reports_its_numbers():
+    from app.ui.bench import ui_bench
+
+    r = ui_bench(clients=2, seconds=3.0, warmup=2.0)
+    for key in ("missed_deadline_fraction", "updates_per_s_per_client", "physics_cpu_share",
+                "targets"):
+        assert key in r
+    assert r["control_periods"] > 100
+    assert r["missed_deadline_fraction"] < 0.05
+    assert r["updates_per_s_per_client"]["min"] > 20
+    assert 0 < r["physics_cpu_share"] < 1
+    assert not r["client_errors"] and not r["ui_errors"]

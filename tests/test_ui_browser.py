@@ -1,0 +1,201 @@
+"""The browser app in a real headless Chromium (Debian's, through Playwright).
+
+One test walks through what a user does: select Baseline and play (the payload moves along
+the path), draw a path with four clicks on the canvas (the server holds a path through the
+clicked ground points), add a bump and change the ground friction (both reach MuJoCo).
+Screenshots of each step go to ``test-artifacts/``; ``UPDATE_SCREENSHOT=1`` also refreshes
+``docs/screenshot.png``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+
+from app.model import scene as model_scene
+from app.paths import Path
+from app.ui.server import App
+
+playwright_api = pytest.importorskip("playwright.sync_api")
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        "--disable-quic", "--no-first-run"]
+ROOT = FsPath(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts"
+CANVAS = 'canvas[data-engine^="three.js"]'
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs /usr/bin/chromium")
+
+
+def wait_for(cond, timeout: float = 15.0, what: str = "condition"):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def distance_to_polyline(p, pts: np.ndarray) -> float:
+    a, b = pts[:-1], pts[1:]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+    return float(np.hypot(*(a + t[:, None] * ab - p).T).min())
+
+
+def pixel_ray_ground(cam, u: float, v: float) -> np.ndarray:
+    """Where the ray through canvas pixel (u, v) meets z = 0, from the client's reported
+    camera (OpenCV convention: +z forward, +x right, +y down; fov is vertical)."""
+    w, h = cam.image_width, cam.image_height
+    f = (h / 2) / math.tan(cam.fov / 2)
+    d_cam = np.array([(u - w / 2) / f, (v - h / 2) / f, 1.0])
+    wq = np.asarray(cam.wxyz, dtype=float)
+    from viser import transforms as vtf
+
+    d = vtf.SO3(wq).as_matrix() @ d_cam
+    o = np.asarray(cam.position, dtype=float)
+    t = -o[2] / d[2]
+    return (o + t * d)[:2]
+
+
+@pytest.fixture()
+def app(tmp_path):
+    paths_dir = tmp_path / "paths"
+    paths_dir.mkdir()
+    for name in ("gradual_sine.csv", "straight_5m.csv"):
+        shutil.copy(ROOT / "paths" / name, paths_dir / name)
+    sys.setswitchinterval(0.001)
+    a = App(Path.from_file(paths_dir / "gradual_sine.csv"), port=0,
+            policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
+            verbose=False, load_policy_async=False).start()
+    yield a
+    a.stop()
+
+
+def test_browser_walkthrough(app):
+    ARTIFACTS.mkdir(exist_ok=True)
+    t_start = time.monotonic()
+    with playwright_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(app.url)
+            page.get_by_text("You have control").wait_for(timeout=30_000)
+            panel = wait_for(lambda: next(iter(app.panels.values()), None), what="a client")
+            # viser's own "software WebGL" notice would cover the canvas.
+            close = page.locator("#webgl-software-rendering .mantine-Notification-closeButton")
+            if close.count():
+                close.click()
+
+            # 1. Baseline + Play: the payload moves along the path.
+            start = app.runner.snapshot.payload_pos.copy()
+            page.get_by_role("button", name="Baseline", exact=True).click()
+            wait_for(lambda: app.runner.snapshot.mode == "baseline", what="baseline mode")
+            page.get_by_role("button", name="Play", exact=True).click()
+            wait_for(lambda: app.runner.snapshot.progress > 1.0, timeout=20,
+                     what="the payload to move 1 m along the path")
+            snap = app.runner.snapshot
+            moved = float(np.hypot(*(snap.payload_pos[:2] - start[:2])))
+            assert moved > 0.9
+            path = snap.path
+            assert distance_to_polyline(snap.payload_pos[:2], path.points) < 0.05
+            assert snap.metrics["geo_cte_rmse"] < 0.05
+            assert not snap.dropped
+            time.sleep(1.0)  # let the plots fill a little
+            page.screenshot(path=str(ARTIFACTS / "ui_1_baseline.png"))
+            page.get_by_role("button", name="Pause", exact=True).click()
+            wait_for(lambda: not app.runner.snapshot.running, what="pause")
+
+            # 2. Draw mode: four clicks on a top-down view.
+            page.get_by_role("tab", name="Path").click()
+            page.get_by_role("button", name="Draw", exact=True).click()
+            wait_for(lambda: app.drawer.active, what="draw mode")
+            cam = panel.client.camera
+            time.sleep(0.5)  # Draw switches to a top view of the path; override it
+            t_set = time.time()
+            cam.position = (2.0, -1e-3, 7.0)
+            cam.look_at = (2.0, 0.0, 0.0)
+            wait_for(lambda: cam.update_timestamp > t_set and abs(cam.position[2] - 7.0) < 1e-3
+                     and abs(cam.look_at[0] - 2.0) < 1e-3,
+                     what="the browser to report the top-down camera")
+            time.sleep(0.5)
+            box = page.locator(CANVAS).bounding_box()
+            assert abs(box["width"] - cam.image_width) < 2, (box, cam.image_width)
+            # A gentle zigzag in the part of the canvas that no panel covers (the GUI floats
+            # at the right).
+            fractions = [(0.06, 0.51), (0.22, 0.49), (0.38, 0.51), (0.54, 0.49)]
+            targets = []
+            for fu, fv in fractions:
+                u, v = fu * cam.image_width, fv * cam.image_height
+                targets.append(pixel_ray_ground(cam, u, v))
+                page.mouse.click(box["x"] + u, box["y"] + v)
+                n = len(targets)
+                wait_for(lambda n=n: len(app.drawer.points) >= n, timeout=10,
+                         what=f"click {n} to reach the server")
+            targets = np.array(targets)
+            draft = app.drawer.draft()
+            assert len(draft) == 4
+            metres_per_pixel = 2 * 7.0 * math.tan(cam.fov / 2) / cam.image_height
+            assert np.abs(draft - targets).max() < 2 * metres_per_pixel, (draft, targets)
+            time.sleep(0.5)
+            page.screenshot(path=str(ARTIFACTS / "ui_2_drawing.png"))
+            page.get_by_role("button", name="Finish", exact=True).click()
+            wait_for(lambda: app.runner.snapshot.path.source == "drawn path",
+                     what="the drawn path on the server")
+            drawn = app.runner.snapshot.path
+            assert np.allclose(drawn.points[0], draft[0], atol=1e-6)
+            assert np.allclose(drawn.points[-1], draft[-1], atol=1e-6)
+            for t in targets:
+                assert distance_to_polyline(t, drawn.points) < 0.1, t
+            assert drawn.spacing == pytest.approx(0.005, rel=0.05)
+            # The robots were placed at the new start.
+            snap = app.runner.snapshot
+            assert np.hypot(*(snap.payload_pos[:2] - targets[0])) < 0.05
+            time.sleep(0.5)
+            page.screenshot(path=str(ARTIFACTS / "ui_3_drawn_path.png"))
+
+            # 3. A bump ahead and a new ground friction reach MuJoCo.
+            page.get_by_role("tab", name="Disturb").click()
+            page.get_by_role("button", name="On path ahead", exact=True).click()
+            bumps = wait_for(lambda: app.runner.snapshot.bumps, what="a bump")
+            i, bx, by, _, bh, _ = bumps[0]
+            world = app.runner.world
+            mocap = app.runner.call(
+                lambda r: r.world.data.mocap_pos[
+                    r.world.model.body_mocapid[r.world.model.body(f"bump{i}").id]].copy())
+            assert np.allclose(mocap, [bx, by, bh - model_scene.BUMP_RADIUS], atol=1e-9)
+            assert np.hypot(bx - targets[0][0], by - targets[0][1]) > 1.0  # ahead, on the path
+            assert distance_to_polyline(np.array([bx, by]), drawn.points) < 1e-3
+            row = page.locator('xpath=//label[text()="Ground friction"]/ancestor::div'
+                               '[contains(@class,"mantine-Flex-root")][1]')
+            field = row.locator("input.mantine-NumberInput-input")
+            field.fill("0.35")
+            field.press("Enter")
+            ground = world.model.geom("ground").id
+            wait_for(lambda: abs(world.model.geom_friction[ground, 0] - 0.35) < 1e-9,
+                     what="ground friction 0.35 in MuJoCo")
+            bump_geom = world.model.geom(f"bump{i}").id
+            assert world.model.geom_friction[bump_geom, 0] == pytest.approx(0.35)
+            page.get_by_role("tab", name="Run").click()
+            page.get_by_role("button", name="Play", exact=True).click()
+            wait_for(lambda: app.runner.snapshot.progress > 0.4, timeout=15,
+                     what="the pair to start along the drawn path")
+            page.screenshot(path=str(ARTIFACTS / "ui_4_disturbances.png"))
+            assert not app.ui_errors, app.ui_errors
+            assert app.runner.alive
+        finally:
+            browser.close()
+    if os.environ.get("UPDATE_SCREENSHOT"):
+        (ROOT / "docs").mkdir(exist_ok=True)
+        shutil.copy(ARTIFACTS / "ui_1_baseline.png", ROOT / "docs" / "screenshot.png")
+    assert time.monotonic() - t_start < 90
