@@ -21,7 +21,7 @@ DEFAULT_POLICY = ROOT / "policies" / "policy.pt"
 TABLE_PATHS = {"variable": PATHS_DIR / "variable_curvature.csv",
                "constant": PATHS_DIR / "constant_curvature.csv"}
 BUMP_PATH = PATHS_DIR / "straight_5m.csv"
-CONTROLLERS = ("policy", "baseline")
+CONTROLLERS = ("policy", "baseline", "reactive")
 
 
 def make_controller(name: str, path: Path | None = None, policy: str | None = None
@@ -30,6 +30,10 @@ def make_controller(name: str, path: Path | None = None, policy: str | None = No
         from app.control.baseline import BaselineController
 
         return BaselineController(path)
+    if name == "reactive":
+        from app.control.reactive import ReactiveController
+
+        return ReactiveController()
     if name == "policy":
         from app.control.policy import PolicyController
 

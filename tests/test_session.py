@@ -263,6 +263,18 @@ def test_sigkill_at_61s_keeps_the_first_60s_complete(tmp_path):
     assert s.t[-1] >= 60.0
     assert np.isfinite(s.ego[first]).all() and np.isfinite(s.cmd_ego[first]).all()
     assert any(e.kind == "mode" for e in s.events)
+    # Every 50 Hz stream of the export has its 3000 messages in the first 60 s.
+    from mcap.reader import make_reader
+
+    out = export_session(file, "mcap")["out"]
+    limit = int(round((s.t0_unix + 60.0) * 1e9)) + 1000
+    counts: dict[str, int] = {}
+    with open(out, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages():
+            if message.log_time <= limit:
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    streams = {k: v for k, v in counts.items() if k not in ("/path", "/diablo_pair/events")}
+    assert len(streams) == 10 and set(streams.values()) == {3000}, counts
 
 
 # ----------------------------------------------------------------------- damaged sessions
@@ -461,3 +473,48 @@ def test_idle_session_has_no_motion(tmp_path):
             ep.step()
     s = load_session(tmp_path / "idle.session.jsonl")
     assert len(s) == 10 and np.all(s.cmd_ego == 0) and np.all(s.cmd_follower == 0)
+
+
+def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
+    """The browser's replay panel (app/ui/replay_panel.py) on a real viser server."""
+    import viser
+
+    from app.ui.drawing import PathDrawer
+    from app.ui.replay_panel import ReplayPanel
+    from app.ui.runner import SimRunner
+    from app.ui.scene import SceneView
+
+    sessions = tmp_path / "sessions"
+    sessions.mkdir()
+    shutil.copy(good_session, sessions / "demo.session.jsonl")
+    runner = SimRunner(Path.from_file(STRAIGHT))
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        scene = SceneView(server, PathDrawer())
+        shown = []
+
+        def show(snap):
+            shown.append(snap)
+            scene.sync(snap)
+
+        panel = ReplayPanel(server.gui, sessions_dir=sessions, template=lambda: runner.snapshot,
+                            show=show)
+        assert panel.sessions() == ["demo.session.jsonl"]
+        panel.file_dd.value = "demo.session.jsonl"
+        panel.open_selected()
+        s = load_session(good_session)
+        panel.seek(1.5)
+        snap = shown[-1]
+        assert snap.mode == "replay" and snap.time == pytest.approx(1.5)
+        np.testing.assert_allclose(snap.bases[0][:3], s.ego[74, :3])
+        np.testing.assert_allclose(snap.planar[2], s.payload[74, [0, 1, 5]])
+        assert snap.ground_friction == pytest.approx(0.6) and len(snap.bumps) == 1
+        n = len(shown)
+        panel.play()
+        time.sleep(0.4)
+        panel.pause()
+        assert len(shown) > n and shown[-1].time > 1.5
+        panel.close()
+        assert panel.replay is None
+    finally:
+        server.stop()

@@ -1,12 +1,15 @@
-"""A warm start for PPO: behaviour cloning of the classical baseline, with noise injection.
+"""A warm start for PPO: behaviour cloning of a feedback teacher, with noise injection.
 
 PPO from scratch at the paper's settings needs about 98 M samples (the paper's GPU run); two
 CPU cores give about 10 M in the time budget, and our from-scratch run plateaued (see the
-policy card). So the actor is first fitted to the baseline controller's actions on states
-from the randomised training env, where the executed action carries the env's action noise
-(DART-style noise injection widens the states it sees), and PPO with the paper's reward then
-fine-tunes it. The policy's inputs and outputs are exactly the paper's 17 and 5 numbers; the
-baseline is only the teacher.
+policy card). So the actor is first fitted to a teacher's actions on states from the
+randomised training env, where the executed action carries extra noise (DART-style noise
+injection widens the states it sees), and PPO with the paper's reward then fine-tunes it.
+
+The teacher is :class:`app.control.reactive.ReactiveController`, which reads only the
+policy's 17 observations, so its actions are a function the network can represent (the
+path-reading baseline is not: cloned, it drifts off curves it cannot see coming). The
+teacher acts on the same noisy observation the student gets.
 """
 
 from __future__ import annotations
@@ -17,19 +20,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.control.base import ControlInput
-from app.control.baseline import BaselineController
+from app.control.reactive import ReactiveController
 from app.rl.env import EnvConfig, WorldBatch
 from app.task import ACTION_LIMITS
 
 
 @dataclass
 class ImitationConfig:
-    steps: int = 1500  # control steps per worker
+    steps: int = 1000  # control steps per worker
     envs_per_worker: int = 64
     workers: int = 2
     extra_action_noise: float = 0.05  # on top of the env's own action noise
-    epochs: int = 40
-    batch_size: int = 1024
+    epochs: int = 8
+    batch_size: int = 512
     learning_rate: float = 1e-3
     seed: int = 0
 
@@ -38,7 +41,7 @@ def _collect(config: EnvConfig, env_ids, steps: int, extra_noise: float, seed: i
     batch = WorldBatch(config, np.asarray(env_ids))
     rng = np.random.default_rng(seed)
     obs = batch.reset_all()
-    teachers = [BaselineController(batch.path_objs[batch.path_of[i]]) for i in range(batch.n)]
+    teachers = [ReactiveController() for _ in range(batch.n)]
     xs, ys = [], []
     for _ in range(steps):
         labels = np.stack([

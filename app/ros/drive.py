@@ -1,4 +1,4 @@
-"""``python -m app drive replay|live|sim``: the ROS 1 bridge (needs rospy).
+"""python -m app drive replay|live|sim: the ROS 1 bridge (needs rospy).
 
   replay SESSION     publish a recording's commands to the real robots at 50 Hz
   live --path FILE   run the policy or the baseline on real mocap poses (the paper's loop)
@@ -48,7 +48,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m app drive", description=__doc__.split("\n\n")[0],
+        prog="python -m app drive", description=__doc__,
         epilog="ROS_MASTER_URI picks the master. rospy comes from ROS 1 (Debian: apt install "
                "ros-core python3-rospy python3-geometry-msgs python3-nav-msgs). "
                "Topics: docs/sessions_and_ros.md.",
