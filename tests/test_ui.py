@@ -394,8 +394,8 @@ def test_second_client_sees_the_current_state_and_must_take_control(app):
             with pytest.raises(NotInControl):
                 a.set_ground_friction(first, 0.3)
             wait_for(lambda: app.panels[first]._owner_state is False)
-            wait_for(lambda: panel2._owner_state is True)
-            assert not panel2.ground_mu.disabled
+            wait_for(lambda: panel2._owner_state is True and not panel2.ground_mu.disabled)
+            assert not panel2.take_btn.visible and panel2.run_group.visible
         finally:
             c2.stop()
         # The driver left: control goes back to the remaining client.
@@ -605,3 +605,146 @@ def test_ui_bench_reports_its_numbers():
     assert r["updates_per_s_per_client"]["min"] > 20
     assert 0 < r["physics_cpu_share"] < 1
     assert not r["client_errors"] and not r["ui_errors"]
+
+
+def test_drag_handle_drives_payload_drag_pushes_camera_follows(app):
+    c1, cid = connect(app, 0)
+    try:
+        a = app.actions
+        a.set_mode(cid, "manual")
+        e = app.runner.snapshot.bases[0]
+        grab = (e[0], e[1], 0.75)
+
+        def drag(phase, dx=0.0, dy=0.0, who=cid):
+            return SimpleNamespace(client_id=who, phase=phase, start_position=grab,
+                                   end_position=(grab[0] + dx, grab[1] + dy, grab[2]))
+
+        app.on_handle_drag(drag("start"))
+        app.on_handle_drag(drag("update", dx=0.4))  # full stick forward (heading +x)
+        forward = pytest.approx((1.0, 0.0), abs=1e-3)
+        wait_for(lambda: app.runner.snapshot.teleop_stick == forward, what="the drag")
+        time.sleep(0.8)  # longer than the 0.5 s timeout: a held drag keeps driving
+        assert app.runner.snapshot.teleop_stick == forward
+        assert app.runner.snapshot.running and app.runner.snapshot.ego_twist[0] > 0.1
+        app.on_handle_drag(drag("update", dy=-0.2))  # half right turn
+        wait_for(lambda: app.runner.snapshot.teleop_stick == pytest.approx((0.0, -0.5),
+                                                                          abs=1e-3))
+        app.on_handle_drag(drag("end"))
+        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), what="release")
+
+        # Another client's drag does nothing.
+        app.on_handle_drag(drag("update", dx=0.4, who=cid + 100))
+        time.sleep(0.1)
+        assert app.runner.snapshot.teleop_stick == (0.0, 0.0)
+
+        # Pulling the payload sideways with the mouse spring.
+        p = app.runner.snapshot.payload_pos
+        app.on_payload_drag(SimpleNamespace(client_id=cid, phase="start",
+                                            start_position=tuple(p), end_position=tuple(p)))
+        app.on_payload_drag(SimpleNamespace(client_id=cid, phase="update",
+                                            start_position=tuple(p),
+                                            end_position=(p[0], p[1] + 0.3, p[2])))
+        wait_for(lambda: app.runner.snapshot.push is not None, what="the spring")
+        wait_for(lambda: app.runner.snapshot.payload_pos[1] > p[1] + 0.01, timeout=5,
+                 what="the payload to move towards the mouse")
+        app.on_payload_drag(SimpleNamespace(client_id=cid, phase="end", start_position=p,
+                                            end_position=p))
+        wait_for(lambda: app.runner.snapshot.push is None)
+
+        # Camera follow: the camera's target tracks the payload.
+        panel = app.panels[cid]
+        panel.follow.value = True
+        panel._on_follow(ev(cid, True))
+        a.set_mode(cid, "baseline")
+        a.play(cid)
+        wait_for(lambda: abs(panel.client.camera.look_at[0]
+                             - app.runner.snapshot.payload_pos[0]) < 0.05
+                 and app.runner.snapshot.time > 0.5, what="the camera to follow")
+    finally:
+        c1.stop()
+
+
+def test_scene_puts_every_link_where_mujoco_has_it(runner):
+    """The rendered robots (frame poses in the viser scene) match MuJoCo's bodies."""
+    from app.ui.scene import SceneView
+
+    runner.set_leg_height("mid", "ego").result(5)  # the two robots differ
+    runner.set_mode("baseline").result(5)
+    runner.play().result(5)
+    wait_for(lambda: runner.snapshot.time > 1.0)
+    assert runner.snapshot.pause_reason == "", runner.snapshot.pause_reason
+    runner.pause().result(5)
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        view = SceneView(server, PathDrawer())
+        snap = runner.snapshot
+        assert view.sync(snap, runner.trail())
+        d, m = runner.world.data, runner.world.model
+        # mj_step leaves xpos one physics step behind qpos: recompute (on the physics thread).
+        runner.call(lambda r: mujoco.mj_kinematics(r.world.model, r.world.data))
+
+        def world_pose(name: str) -> np.ndarray:
+            T = np.eye(4)
+            parts = name.strip("/").split("/")
+            for k in range(1, len(parts) + 1):
+                h = server.scene.get_handle_by_name("/" + "/".join(parts[:k]))
+                Tk = np.eye(4)
+                Tk[:3, :3] = viser.transforms.SO3(h.wxyz).as_matrix()
+                Tk[:3, 3] = h.position
+                T = T @ Tk
+            return T
+
+        for robot in ("ego", "follower"):
+            for side in ("left", "right"):
+                chain = (f"/{robot}/base_link/hip_housing_{side}/thigh_{side}/shank_{side}/"
+                         f"wheel_{side}")
+                T = world_pose(chain)
+                body = m.body(f"{robot}/wheel_{side}").id
+                assert np.allclose(T[:3, 3], d.xpos[body], atol=1e-6), (robot, side)
+                assert np.allclose(T[:3, :3], d.xmat[body].reshape(3, 3), atol=1e-6)
+        T = world_pose("/payload")
+        assert np.allclose(T[:3, 3], d.xpos[m.body("payload").id], atol=1e-9)
+        assert not view.sync(snap)  # nothing new: nothing sent
+    finally:
+        server.stop()
+
+
+def test_a_failing_controller_pauses_the_run_instead_of_killing_it(runner):
+    from app.control.base import Controller
+
+    class Broken(Controller):
+        name = "broken"
+
+        def act(self, inp):
+            raise RuntimeError("boom\nsecond line")
+
+    def install(r):
+        r.controllers["idle"] = Broken()
+        r._set_mode("idle")
+
+    runner.call(install)
+    runner.play().result(5)
+    wait_for(lambda: not runner.snapshot.running, what="the run to stop")
+    assert runner.snapshot.pause_reason == "Stopped: RuntimeError: boom"
+    assert runner.alive
+    runner.set_mode("baseline").result(5)
+    runner.play().result(5)
+    wait_for(lambda: runner.snapshot.time > 0.2)
+
+
+def test_another_source_can_take_over_the_scene(app):
+    """The hooks a replay uses: pause the live scene, show other snapshots, resume."""
+    from dataclasses import replace
+
+    app.runner.set_mode("baseline").result(5)
+    app.runner.play().result(5)
+    app.pause_live_scene()
+    frozen = replace(app.runner.snapshot, seq=10**9, mode="replay",
+                     bases=app.runner.snapshot.bases + [[0, 3.0, 0, 0, 0], [0, 3.0, 0, 0, 0]])
+    app.show_snapshot(frozen)
+    time.sleep(0.3)
+    ego = app.server.scene.get_handle_by_name("/ego")
+    assert ego.position[1] == pytest.approx(frozen.bases[0][1])
+    app.resume_live_scene()
+    wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.bases[0][1]) < 0.05,
+             what="the live scene to come back")

@@ -97,7 +97,12 @@ def test_browser_walkthrough(app):
             if close.count():
                 close.click()
 
-            # 1. Baseline + Play: the payload moves along the path.
+            # 1. Baseline + Play: the payload moves along the path (the camera follows it).
+            follow = page.locator('xpath=//label[text()="Camera follows the payload"]'
+                                  '/ancestor::div[contains(@class,"mantine-Flex-root")][1]'
+                                  '//input[@type="checkbox"]')
+            follow.check()
+            wait_for(lambda: panel._follow, what="camera follow on")
             start = app.runner.snapshot.payload_pos.copy()
             page.get_by_role("button", name="Baseline", exact=True).click()
             wait_for(lambda: app.runner.snapshot.mode == "baseline", what="baseline mode")
@@ -111,8 +116,12 @@ def test_browser_walkthrough(app):
             assert distance_to_polyline(snap.payload_pos[:2], path.points) < 0.05
             assert snap.metrics["geo_cte_rmse"] < 0.05
             assert not snap.dropped
+            look = np.asarray(panel.client.camera.look_at)
+            assert np.hypot(*(look[:2] - app.runner.snapshot.payload_pos[:2])) < 0.3
             time.sleep(1.0)  # let the plots fill a little
             page.screenshot(path=str(ARTIFACTS / "ui_1_baseline.png"))
+            follow.uncheck()
+            wait_for(lambda: not panel._follow, what="camera follow off")
             page.get_by_role("button", name="Pause", exact=True).click()
             wait_for(lambda: not app.runner.snapshot.running, what="pause")
 
@@ -191,6 +200,35 @@ def test_browser_walkthrough(app):
             wait_for(lambda: app.runner.snapshot.progress > 0.4, timeout=15,
                      what="the pair to start along the drawn path")
             page.screenshot(path=str(ARTIFACTS / "ui_4_disturbances.png"))
+
+            # 4. Hold W: every keydown, auto-repeats included, refreshes the 0.5 s drive;
+            #    releasing stops it. (The swiftshader page is too slow here to hold a key at
+            #    a real repeat rate; test_ui.py holds the drive at 10 Hz server-side.)
+            yaw = app.runner.snapshot.bases[0][3]
+            x0 = app.runner.snapshot.bases[0][:2].copy()
+            drives = []
+            real_drive = app.actions.drive
+
+            def counting_drive(cid, forward, turn, hold=False):
+                drives.append((forward, turn, hold))
+                return real_drive(cid, forward, turn, hold)
+
+            app.actions.drive = counting_drive
+            try:
+                page.keyboard.down("w")
+                wait_for(lambda: app.runner.snapshot.mode == "manual"
+                         and app.runner.snapshot.teleop_stick == (1.0, 0.0), what="W to drive")
+                for _ in range(5):
+                    page.keyboard.down("w")  # Playwright sends these with repeat = true
+                page.keyboard.up("w")
+                wait_for(lambda: len(drives) >= 6, what="the repeats to reach the server")
+                assert set(drives) == {(1.0, 0.0, False)}
+                wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=3,
+                         what="the drive to stop after the key is released")
+            finally:
+                app.actions.drive = real_drive
+            moved = app.runner.snapshot.bases[0][:2] - x0
+            assert moved @ np.array([math.cos(yaw), math.sin(yaw)]) > 0.15
             assert not app.ui_errors, app.ui_errors
             assert app.runner.alive
         finally:

@@ -412,3 +412,14 @@ def test_reset_into_a_lighter_payload_stays_stable():
     for _ in range(150):
         assert world.step([0.3, 0.0, 0.3, 0.0, 0.0]).physics_error is None
     assert not world.state().dropped
+
+
+@pytest.mark.parametrize("start", ["max", "mid"])
+def test_leg_height_changes_to_any_height_stay_stable(start):
+    """Regression: the leg gains must follow the ramped leg, not jump to the target's."""
+    for target in (0.16, 0.2, 0.23, 0.25):
+        world = World(SimConfig(height=start))
+        world.set_leg_height(target, "ego")
+        for _ in range(75):
+            assert world.step(np.zeros(5)).physics_error is None
+        assert abs(world.state().leg_lengths[0] - target).max() < 0.005

@@ -259,6 +259,9 @@ def main(argv: list[str]) -> int:
                    help="PPO iterations with the actor frozen after a warm start")
     p.add_argument("--init-std", type=float, default=None,
                    help="initial action std (default 0.25, 0.05 with --warm-start)")
+    p.add_argument("--learning-rate", type=float, default=PPOConfig.learning_rate)
+    p.add_argument("--schedule", choices=("adaptive", "fixed"), default=PPOConfig.schedule)
+    p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
     args = p.parse_args(argv)
     if args.iterations < 1 or args.num_envs < 1 or args.workers < 1:
         raise ValueError("--iterations, --num-envs and --workers must be >= 1")
@@ -270,7 +273,10 @@ def main(argv: list[str]) -> int:
     config = TrainConfig(iterations=args.iterations, seed=args.seed,
                          env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers,
                                        seed=args.seed),
-                         ppo=PPOConfig(init_std=init_std), warm_start=args.warm_start,
+                         ppo=PPOConfig(init_std=init_std, learning_rate=args.learning_rate,
+                                       schedule=args.schedule,
+                                       save_interval=args.save_interval),
+                         warm_start=args.warm_start,
                          imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed,
                                                    workers=args.workers,
                                                    envs_per_worker=max(

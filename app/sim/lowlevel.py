@@ -76,8 +76,8 @@ class RobotFirmware:
         return (self.v - half) / D.WHEEL_RADIUS, (self.v + half) / D.WHEEL_RADIUS
 
     def gain_scale(self) -> float:
-        """Leg joint gain scale for the current leg target (see ``_GAIN_REF``)."""
-        s = math.sin(math.acos(_clip(self.leg_target * _INV_2LINK, _COS_MIN, _COS_MAX)))
+        """Leg joint gain scale for the current (ramped) leg length (see ``_GAIN_REF``)."""
+        s = math.sin(math.acos(_clip(self.leg * _INV_2LINK, _COS_MIN, _COS_MAX)))
         return _clip((s / _GAIN_REF) ** 2, 0.02, 2.0)
 
     def legs(self, roll: float, measured_left: float, measured_right: float

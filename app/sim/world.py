@@ -310,8 +310,10 @@ class World:
             hip_l, hip_r = fw.legs(q[self._roll_qadr[r]], measured_leg_length(q[hl], q[kl]),
                                    measured_leg_length(q[hr], q[kr]))
             ctrl[a[0]], ctrl[a[1]], ctrl[a[2]], ctrl[a[3]] = hip_l, -2 * hip_l, hip_r, -2 * hip_r
-            if fw.leg_target != self._gain_target[r]:
-                self._set_leg_gains(r, fw.leg_target, fw.gain_scale())
+            # Gains follow the ramped leg length, not the new target: mid-height gains on a
+            # still-straight leg make it chatter and blow up.
+            if abs(fw.leg - self._gain_target[r]) > 0.002:
+                self._set_leg_gains(r, fw.leg, fw.gain_scale())
         d.ctrl[:] = ctrl
         self._twists[:] = ((self.firmware[0].v, self.firmware[0].w),
                            (self.firmware[1].v, self.firmware[1].w))

@@ -46,6 +46,7 @@ class Actions:
         self.paths_dir = FsPath(paths_dir)
         self.bump_height = 0.03
         self.place_bump_armed: int | None = None  # client whose next click places a bump
+        self.paths_version = 0  # bumps when a path is saved (the panels refresh their list)
 
     def _wait(self, fut):
         try:
@@ -202,6 +203,7 @@ class Actions:
             _save_path(target, path.points)
         except (OSError, PathError) as exc:
             raise UserError(f"{target}: cannot save ({exc})") from None
+        self.paths_version += 1
         return target
 
     # -- drawing

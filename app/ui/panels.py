@@ -26,7 +26,7 @@ from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
 
 PLOT_SECONDS = 30.0
 PLOT_POINTS = 300
-PLOT_PERIOD = 0.25  # s between plot updates
+PLOT_PERIOD = 0.2  # s between plot updates
 TEXT_PERIOD = 0.2  # s between text updates
 NOTIFY_GAP = 2.0  # s between two "take control" reminders
 
@@ -346,7 +346,6 @@ class ClientPanel:
 
     def _on_save(self, cid: int, event) -> None:
         target = self.actions.save_path(cid, self.save_name.value)
-        self.path_dd.options = self.actions.list_paths() or ["(none)"]
         self.notify("Saved", str(target), color="green")
 
     def _on_bump(self, cid: int, event) -> None:
@@ -429,16 +428,19 @@ class ClientPanel:
 
     def set_owner(self, is_owner: bool, owner: int | None) -> None:
         if self._owner_state != is_owner:
-            self._owner_state = is_owner
             for h in self._controls:
                 if isinstance(h, viser.GuiButtonGroupHandle):
                     h.visible = is_owner  # viser cannot disable a button group
                 else:
                     h.disabled = not is_owner
             self.take_btn.visible = not is_owner
-        text = ("**You have control.**" if is_owner else
-                ("**Watching.** Client %s has control: press *Take control* to drive."
-                 % owner if owner is not None else "**Watching.** Nobody has control."))
+            self._owner_state = is_owner
+        if is_owner:
+            text = "**You have control.**"
+        elif owner is not None:
+            text = f"**Watching.** Client {owner} has control: press *Take control* to drive."
+        else:
+            text = "**Watching.** Nobody has control: press *Take control* to drive."
         if self._written.get("lock_md") != text:
             self._written["lock_md"] = text
             self.lock_md.content = text
@@ -455,6 +457,9 @@ class ClientPanel:
         self._sync_camera(snap)
         lock = self.actions.lock
         self.set_owner(lock.is_owner(self.cid), lock.owner)
+        if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
+            self._plot_t = now
+            self._plots(history)
         if not force and now - self._text_t < TEXT_PERIOD:
             return
         self._text_t = now
@@ -479,6 +484,9 @@ class ClientPanel:
                 "S1", "S2") else "custom"
             self.payload_size.value = tuple(round(v, 3) for v in snap.payload_size)
             self.payload_mass.value = round(snap.payload_mass, 3)
+        if self._written.get("paths_version") != self.actions.paths_version:
+            self._written["paths_version"] = self.actions.paths_version
+            self.path_dd.options = self.actions.list_paths() or ["(none)"]
         bumps = tuple(bumps_for_dropdown(snap.bumps)) or ("(none)",)
         if self._written.get("bumps") != bumps:
             self._written["bumps"] = bumps
@@ -500,15 +508,12 @@ class ClientPanel:
             self.mode_btns["policy"].hint = (f"Unavailable: {snap.policy_error}"
                                              if snap.policy_error else "The trained PPO policy")
         self._text(snap)
-        if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
-            self._plot_t = now
-            self._plots(history)
 
     def _text(self, snap: Snapshot) -> None:
         state = "running" if snap.running else "paused"
         reason = f" — {snap.pause_reason}" if (not snap.running and snap.pause_reason) else ""
-        status = (f"**{MODE_LABELS[snap.mode]}** · {state} {snap.speed:g}x · "
-                  f"t = {snap.time:.1f} s{reason}")
+        label = MODE_LABELS.get(snap.mode, snap.mode.title())
+        status = f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{reason}"
         if snap.message and snap.running:
             status += f"  \n{snap.message}"
         if self._written.get("status") != status:
@@ -580,4 +585,5 @@ class ClientPanel:
         self.he_plot.data = (t, h[:, 2], h[:, 4])
 
     def close(self) -> None:
-        self._closed = True
+        with self._sync_lock:  # no sync is half-way through once this returns
+            self._closed = True

@@ -24,15 +24,15 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from app.control.base import Controller, IdleController
+from app.control.base import ControlInput, Controller, IdleController
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
 from app.model import dimensions as D
 from app.model import scene as model_scene
 from app.paths import Path
 from app.sim.world import CONTROL_DT, SimConfig, World, resolve_height
-from app.task import TaskConfig
-from app.ui.teleop import TeleopController, TeleopConfig
+from app.task import OBS_DIM, TaskConfig
+from app.ui.teleop import TeleopConfig, TeleopController
 
 MODES = ("policy", "baseline", "manual", "idle", "external")
 MODE_LABELS = {"policy": "Policy", "baseline": "Baseline", "manual": "Manual", "idle": "Idle",
@@ -270,6 +270,11 @@ class SimRunner:
 
         try:
             ctrl, err = PolicyController.load(self.policy_file), None
+            # TorchScript optimises on the first calls (tens of ms): do them here, not in
+            # the physics thread's first control periods.
+            warm = ControlInput(0.0, np.zeros((3, 3)), np.zeros(OBS_DIM), None)
+            for _ in range(5):
+                ctrl.act(warm)
         except PolicyError as exc:
             ctrl, err = None, str(exc)
         except Exception as exc:
@@ -348,7 +353,12 @@ class SimRunner:
             if not self._running or self._stop.is_set():
                 continue
             period = CONTROL_DT / self._speed
-            self._step()
+            try:
+                self._step()
+            except Exception as exc:  # a controller or model error: stop, say why, live on
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                self._pause(f"Stopped: {type(exc).__name__}: {first[:160]}")
+                self._publish()
             done = time.perf_counter()
             deadline = release + period
             with self._stats_lock:

@@ -73,7 +73,7 @@ class SceneView:
         self._path_version = -1
         self._draft_version = -1
         self._trail_t = 0.0
-        self._trail_n = -1
+        self._trail_n = None
         self._seq = -1
         self._push_shown = False
         self._handle_visible = False
@@ -169,9 +169,10 @@ class SceneView:
         if now - self._trail_t < TRAIL_PERIOD:
             return
         self._trail_t = now
-        if len(trail) == self._trail_n and len(trail) < 3000:
+        key = (len(trail), tuple(trail[-1]) if len(trail) else None)
+        if key == self._trail_n:
             return
-        self._trail_n = len(trail)
+        self._trail_n = key
         sc = self.server.scene
         if len(trail) < 2:
             sc.remove_by_name("/trail")
@@ -190,6 +191,14 @@ class SceneView:
             "/push", np.array([[a, b]], dtype=np.float32), colors=(220, 30, 200),
             thickness=0.012)
         self._push_shown = True
+
+    def force_resend(self) -> None:
+        """Send everything again on the next sync (after showing another source)."""
+        self._seq = -1
+        self._path_version = None
+        self._bump_key = None
+        self._trail_n = None
+        self._trail_t = 0.0
 
     # -------------------------------------------------------------------- sync
     def sync(self, snap: Snapshot, trail: np.ndarray | None = None) -> bool:

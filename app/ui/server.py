@@ -26,10 +26,18 @@ from app.ui.panels import HANDLE_RANGE, ClientPanel
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
 
+ROOT = FsPath(__file__).resolve().parents[2]
+
+
+def _default(rel: str) -> str:
+    """``rel`` from the working directory if it is there, else from the repository."""
+    return rel if FsPath(rel).exists() else str(ROOT / rel)
+
+
 DEFAULT_PATH = "paths/gradual_sine.csv"
 DEFAULT_POLICY = "policies/policy.pt"
 UI_RATE = 50.0  # Hz, scene sync
-HISTORY_PERIOD = 0.25  # s
+HISTORY_PERIOD = 0.2  # s
 
 
 class App:
@@ -52,11 +60,14 @@ class App:
         self._click_cbs: dict[int, object] = {}
         self._stop = threading.Event()
         self._ui_thread: threading.Thread | None = None
+        self._scene_lock = threading.Lock()
+        self._live_scene = True
         self.ui_errors: list[str] = []
         self._attach_drive_handle()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
         self.scene.sync(self.runner.snapshot, self.runner.trail())
+        self._initial_camera()
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -87,6 +98,15 @@ class App:
         without ``verbose`` they go nowhere (``bench --json`` prints one JSON object)."""
         return (contextlib.nullcontext() if self.verbose
                 else contextlib.redirect_stdout(io.StringIO()))
+
+    def _initial_camera(self) -> None:
+        """New browsers look along the path from behind the pair (the panels cover the
+        right of the canvas, so the path runs a little left of the centre)."""
+        x, y, yaw = self.runner.snapshot.path.start_pose()
+        c, s = math.cos(yaw), math.sin(yaw)
+        cam = self.server.initial_camera
+        cam.position = (x - 3.0 * c + 1.6 * s, y - 3.0 * s - 1.6 * c, 1.8)
+        cam.look_at = (x + 1.5 * c - 0.4 * s, y + 1.5 * s + 0.4 * c, 0.2)
 
     # ------------------------------------------------------------------ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
@@ -120,45 +140,66 @@ class App:
             with self._panels_lock:
                 self._click_cbs.pop(cid, None)
 
+    # ------------------------------------------------------------------ other sources
+    def pause_live_scene(self) -> None:
+        """Stop drawing the live simulation (e.g. while a recorded session is replayed);
+        the physics and the panels carry on."""
+        self._live_scene = False
+
+    def resume_live_scene(self) -> None:
+        with self._scene_lock:
+            self.scene.force_resend()
+        self._live_scene = True
+
+    def show_snapshot(self, snap) -> None:
+        """Draw ``snap`` (a :class:`~app.ui.runner.Snapshot`, e.g. a replayed frame)."""
+        with self._scene_lock:
+            self.scene.sync(snap)
+
     # ------------------------------------------------------------------ drags
     def _attach_drive_handle(self) -> None:
-        handle = self.scene.handle
-        actions = self.actions
+        @self.scene.handle.on_drag("left")
+        async def _(event) -> None:  # async: phases arrive in order on the event loop
+            self.on_handle_drag(event)
 
-        @handle.on_drag("left")
-        async def _(event) -> None:
-            cid = event.client_id
-            try:
-                if event.phase == "end":
-                    actions.release(cid)
-                    return
-                yaw = self.runner.snapshot.bases[0][3]
-                dx = event.end_position[0] - event.start_position[0]
-                dy = event.end_position[1] - event.start_position[1]
-                fwd = (dx * math.cos(yaw) + dy * math.sin(yaw)) / HANDLE_RANGE
-                turn = (-dx * math.sin(yaw) + dy * math.cos(yaw)) / HANDLE_RANGE
-                actions.drive(cid, max(-1.0, min(1.0, fwd)), max(-1.0, min(1.0, turn)),
-                              hold=True)
-                if not self.runner.snapshot.running and not self.runner.snapshot.dropped:
-                    self.runner.play()
-            except (NotInControl, ValueError):
-                pass
+    def on_handle_drag(self, event) -> None:
+        """Dragging the ball above the ego is a joystick in the ego's frame: forward/back
+        drives, left/right turns; the drive holds until the drag ends."""
+        cid = event.client_id
+        try:
+            if event.phase == "end":
+                self.actions.release(cid)
+                return
+            yaw = self.runner.snapshot.bases[0][3]
+            dx = event.end_position[0] - event.start_position[0]
+            dy = event.end_position[1] - event.start_position[1]
+            fwd = (dx * math.cos(yaw) + dy * math.sin(yaw)) / HANDLE_RANGE
+            turn = (-dx * math.sin(yaw) + dy * math.cos(yaw)) / HANDLE_RANGE
+            self.actions.drive(cid, max(-1.0, min(1.0, fwd)), max(-1.0, min(1.0, turn)),
+                               hold=True)
+            snap = self.runner.snapshot
+            if not snap.running and not snap.dropped:
+                self.runner.play()
+        except (NotInControl, ValueError):
+            pass
 
     def _attach_push(self, box) -> None:
-        actions = self.actions
-
         @box.on_drag("left")
         async def _(event) -> None:
-            cid = event.client_id
-            try:
-                if event.phase == "start":
-                    actions.push_start(cid, "payload", event.start_position)
-                elif event.phase == "update":
-                    actions.push_move(cid, event.end_position)
-                else:
-                    actions.push_end(cid)
-            except (NotInControl, ValueError):
-                pass
+            self.on_payload_drag(event)
+
+    def on_payload_drag(self, event) -> None:
+        """Dragging the payload pulls it with a spring (mjviser-style push by hand)."""
+        cid = event.client_id
+        try:
+            if event.phase == "start":
+                self.actions.push_start(cid, "payload", event.start_position)
+            elif event.phase == "update":
+                self.actions.push_move(cid, event.end_position)
+            else:
+                self.actions.push_end(cid)
+        except (NotInControl, ValueError):
+            pass
 
     # ------------------------------------------------------------------ UI thread
     def _ui_loop(self) -> None:
@@ -173,15 +214,19 @@ class App:
             next_t = max(next_t + period, now - period)
             try:
                 snap = self.runner.snapshot
-                self.scene.sync(snap, self.runner.trail())
+                if self._live_scene:
+                    with self._scene_lock:
+                        self.scene.sync(snap, self.runner.trail())
                 history = None
                 if now - hist_t >= HISTORY_PERIOD:
                     hist_t = now
                     history = self.runner.history()
                 with self._panels_lock:
-                    panels = list(self.panels.values())
-                for panel in panels:
-                    panel.sync(snap, history=history)
+                    panels = list(self.panels.items())
+                live = self.server.get_clients()  # a leaving client is dropped here first
+                for cid, panel in panels:
+                    if cid in live:
+                        panel.sync(snap, history=history)
             except Exception as exc:  # keep the app alive; remember what went wrong
                 msg = f"{type(exc).__name__}: {exc}"
                 if len(self.ui_errors) < 100:
@@ -197,9 +242,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1, loopback only)")
     p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--policy", default=DEFAULT_POLICY, help="TorchScript policy file")
-    p.add_argument("--path", default=DEFAULT_PATH, help="path CSV file (x,y)")
-    p.add_argument("--paths-dir", default="paths", help="where Save and the path list live")
+    p.add_argument("--policy", default=_default(DEFAULT_POLICY),
+                   help=f"TorchScript policy file (default {DEFAULT_POLICY})")
+    p.add_argument("--path", default=_default(DEFAULT_PATH),
+                   help=f"path CSV file, header x,y (default {DEFAULT_PATH})")
+    p.add_argument("--paths-dir", default=_default("paths"),
+                   help="where the path list and Save live (default paths/)")
     p.add_argument("--seed", type=int, default=0)
     return p
 
