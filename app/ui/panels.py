@@ -255,6 +255,38 @@ class ClientPanel:
                 lambda cid, e: a.set_noise(cid, e.target.value), ("noise",)))
             gui.add_markdown("Drag the payload with the mouse to push it (a spring).")
 
+        if self.app is not None and getattr(self.app, "sessions_dir", None) is not None:
+            with tabs.add_tab("Sessions", viser.Icon.PLAYER_TRACK_NEXT):
+                self._build_sessions(gui)
+
+    def _build_sessions(self, gui) -> None:
+        """Recording, replay with a timeline, downloads (MCAP, ROS bag, CSV)."""
+        from app.ui.replay_panel import ReplayPanel
+
+        app = self.app
+        self.rec_md = gui.add_markdown("")
+        self.new_rec = self._ctl(gui.add_button("Start a new recording",
+                                                icon=viser.Icon.PLAYER_RECORD,
+                                                hint="Close this session file (so it can be "
+                                                     "downloaded) and record on in a new one"))
+
+        def new_recording(cid, event) -> None:
+            self.actions.lock.check(cid)
+            file = app.new_recording()
+            self.replay.refresh()
+            self.notify("Recording", f"now recording to {file.name}", color="green")
+
+        self.new_rec.on_click(self._guard(new_recording))
+
+        def on_open() -> None:  # a replay takes over the shared scene: drivers only
+            self.actions.lock.check(self.cid)
+            app.pause_live_scene()
+
+        self.replay = ReplayPanel(gui, sessions_dir=app.sessions_dir,
+                                  template=lambda: self.actions.runner.snapshot,
+                                  show=app.show_snapshot, on_open=on_open,
+                                  on_close=app.resume_live_scene)
+
     def _build_metrics(self, gui) -> None:
         panel = gui.add_panel()
         # (viser 1.1.1 never draws a uPlot that started empty: start with two points.)
@@ -519,6 +551,12 @@ class ClientPanel:
         if self._written.get("status") != status:
             self._written["status"] = status
             self.status_md.content = status
+        rec = getattr(self.app, "recorder", None)
+        if rec is not None and hasattr(self, "rec_md"):
+            text = f"Recording every run to **{rec.file.name}** ({rec.written_samples} samples)"
+            if self._written.get("rec") != text:
+                self._written["rec"] = text
+                self.rec_md.content = text
         m = snap.metrics
         rows = [
             "| | now | RMSE | max |", "|---|---|---|---|",

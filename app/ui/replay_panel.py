@@ -173,6 +173,7 @@ class ReplayPanel:
         replay = Replay.load(file)
         if len(replay) == 0:
             raise ValueError(f"{file}: the session has no frames")
+        self.on_open()  # may refuse (a watcher cannot take over the shared scene)
         with self._lock:
             self.replay, self.cache = replay, FrameCache(replay)
             self.t = replay.start
@@ -182,7 +183,6 @@ class ReplayPanel:
         warn = f" ({replay.warnings[0]})" if replay.warnings else ""
         self.status.content = (f"**{FsPath(file).name}**: {replay.duration:.1f} s, "
                                f"{len(replay)} frames{warn}")
-        self.on_open()
         self.seek(self.t)
         return replay
 

@@ -43,9 +43,16 @@ HISTORY_PERIOD = 0.2  # s
 class App:
     def __init__(self, path: Path, *, host: str = "127.0.0.1", port: int = 8080,
                  policy_file: str | None = DEFAULT_POLICY, paths_dir: str = "paths",
-                 verbose: bool = True, load_policy_async: bool = True, seed: int = 0):
+                 verbose: bool = True, load_policy_async: bool = True, seed: int = 0,
+                 sessions_dir: str | None = None):
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
                                 load_policy_async=load_policy_async)
+        # Every run is recorded (any mode) into sessions_dir; None records nothing.
+        self.sessions_dir = FsPath(sessions_dir) if sessions_dir else None
+        self.recorder = None
+        if self.sessions_dir is not None:
+            self.sessions_dir.mkdir(parents=True, exist_ok=True)
+            self.new_recording()
         self.verbose = verbose
         with self._quiet():
             self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
@@ -90,6 +97,9 @@ class App:
         if self._ui_thread is not None:
             self._ui_thread.join(5.0)
         self.runner.stop()
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
         with self._quiet():
             self.server.stop()
 
@@ -139,6 +149,27 @@ class App:
             panel.client.scene.remove_click_callback(registered)
             with self._panels_lock:
                 self._click_cbs.pop(cid, None)
+
+    # ------------------------------------------------------------------ recording
+    def new_recording(self) -> FsPath:
+        """Close the current session file (it can then be downloaded) and start a new one.
+        Runs on the physics thread, between steps."""
+        from app.session.recorder import Recorder
+
+        def do(r: SimRunner) -> FsPath:
+            if self.recorder is not None:
+                self.recorder.close()
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            file = self.sessions_dir / f"app-{stamp}.session.jsonl"
+            n = 1
+            while file.exists():
+                n += 1
+                file = self.sessions_dir / f"app-{stamp}-{n}.session.jsonl"
+            self.recorder = Recorder(file, source="app")
+            self.recorder.attach(r.episode)
+            return file
+
+        return self.runner.call(do)
 
     # ------------------------------------------------------------------ other sources
     def pause_live_scene(self) -> None:
@@ -249,6 +280,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--paths-dir", default=_default("paths"),
                    help="where the path list and Save live (default paths/)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sessions-dir", default="sessions",
+                   help="where every run is recorded (default sessions/)")
+    p.add_argument("--no-record", action="store_true", help="do not record sessions")
     return p
 
 
@@ -273,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     sys.setswitchinterval(0.001)  # the physics thread gets the GIL back quickly
     try:
         app = App(path, host=args.host, port=args.port, policy_file=args.policy,
-                  paths_dir=args.paths_dir, seed=args.seed).start()
+                  paths_dir=args.paths_dir, seed=args.seed,
+                  sessions_dir=None if args.no_record else args.sessions_dir).start()
     except OSError as exc:
         return _fail(f"cannot serve on {args.host}:{args.port} ({exc})")
     print(f"Diablo pair: open {app.url} (Ctrl+C to quit)", flush=True)
