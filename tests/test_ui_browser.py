@@ -17,13 +17,12 @@ import time
 from pathlib import Path as FsPath
 
 import numpy as np
+import playwright.sync_api as playwright_api
 import pytest
 
 from app.model import scene as model_scene
 from app.paths import Path
 from app.ui.server import App
-
-playwright_api = pytest.importorskip("playwright.sync_api")
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -33,7 +32,9 @@ ROOT = FsPath(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
 CANVAS = 'canvas[data-engine^="three.js"]'
 
-pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs /usr/bin/chromium")
+if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` installs it
+    pytest.fail(f"{CHROMIUM} is missing: apt-get install -y chromium (make system-deps)",
+                pytrace=False)
 
 
 def wait_for(cond, timeout: float = 15.0, what: str = "condition"):
