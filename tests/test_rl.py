@@ -54,6 +54,15 @@ def test_two_iteration_training_run_finishes_under_a_minute(tmp_path):
         assert (tmp_path / name).is_file(), name
     assert not (tmp_path / "policy.onnx.data").exists()  # the ONNX file stands alone
     _assert_onnx_matches_torch(tmp_path / "policy.pt", tmp_path / "policy.onnx", n=200)
+    # Resume: a new run continues from the checkpoint's iteration and weights.
+    resumed = tmp_path / "resumed"
+    proc = subprocess.run(
+        [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
+         "--workers", "1", "--log-dir", str(resumed), "--resume", str(tmp_path / "final.pt"),
+         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    first = json.loads((resumed / "curve.jsonl").read_text().splitlines()[0])
+    assert first["iteration"] == 1  # the 2-iteration run saved iteration 1
 
 
 def _assert_onnx_matches_torch(pt: Path, onnx_file: Path, n: int = 1000):

@@ -30,23 +30,30 @@ def _curve(run: Path) -> list[dict]:
     return rows
 
 
-def plot_curve(rows: list[dict], out: Path) -> None:
+def plot_curve(runs: dict[str, list[dict]], out: Path, shipped: tuple[str, int] | None = None
+               ) -> None:
+    """One line per run (label -> curve rows); ``shipped`` marks (label, iteration)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = [r["env_steps"] / 1e6 for r in rows]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     for ax, key, label in zip(axes, ("mean_reward", "mean_episode_length", "success_rate"),
                               ("mean episode return", "mean episode length (steps)",
-                               "episodes reaching the goal"), strict=True):
-        ax.plot(steps, [r[key] for r in rows], lw=1)
-        ax.set_xlabel("env steps (millions)")
+                               "ended episodes that reached the goal"), strict=True):
+        for name, rows in runs.items():
+            ax.plot([r["env_steps"] / 1e6 for r in rows], [r[key] for r in rows], lw=1,
+                    label=name)
+            if shipped and shipped[0] == name:
+                hit = [r for r in rows if r["iteration"] == shipped[1]]
+                if hit:
+                    ax.axvline(hit[0]["env_steps"] / 1e6, color="k", ls="--", lw=0.8)
+        ax.set_xlabel("PPO env steps (millions)")
         ax.set_title(label)
         ax.grid(alpha=0.3)
-    wall = rows[-1]["wall_s"] / 60 if rows else 0
-    fig.suptitle(f"PPO on two CPU cores: {steps[-1]:.1f} M steps in {wall:.0f} min", y=1.02)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("PPO on two CPU cores (dashed: the shipped checkpoint)", y=1.02)
     fig.tight_layout()
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -74,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run", help="training run folder (runs/...)")
     p.add_argument("--checkpoint", help="checkpoint in the run (default: final.pt or latest)")
     p.add_argument("--skip-table", action="store_true")
+    p.add_argument("--compare", help="another run (e.g. PPO from scratch) to plot and cite")
+    p.add_argument("--selection", default="",
+                   help="how the checkpoint was chosen (goes into the card)")
     args = p.parse_args(argv)
     run = Path(args.run)
     if args.checkpoint:
@@ -85,10 +95,24 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     iteration = int(torch.load(str(ckpt), map_location="cpu", weights_only=False)["iter"])
-    rows = [r for r in _curve(run) if r["iteration"] <= iteration]
+    all_rows = _curve(run)
+    rows = [r for r in all_rows if r["iteration"] <= iteration]
     export_checkpoint(run, ckpt, POLICIES)
     shutil.copy(ckpt, POLICIES / "checkpoint.pt")
-    plot_curve(rows, POLICIES / "training_curve.png")
+    curves = {f"{run.name} (shipped run)": all_rows}
+    compare = {}
+    if args.compare:
+        cmp_rows = _curve(Path(args.compare))
+        curves[f"{Path(args.compare).name} (from scratch)"] = cmp_rows
+        last_cmp = cmp_rows[-1]
+        compare = {"run": Path(args.compare).name, "iterations": last_cmp["iteration"] + 1,
+                   "env_steps": last_cmp["env_steps"], "wall_clock_s": round(
+                       last_cmp["wall_s"], 1), "final_mean_episode_length":
+                   last_cmp["mean_episode_length"], "final_success_rate":
+                   last_cmp["success_rate"]}
+    plot_curve(curves, POLICIES / "training_curve.png", (f"{run.name} (shipped run)", iteration))
+    imitation = json.loads((run / "imitation.json").read_text()) \
+        if (run / "imitation.json").exists() else None
     config = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() \
         else {}
     results = {}
@@ -101,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     from app.rl.train import git_commit
 
     last = rows[-1] if rows else {}
+    warm_s = imitation["wall_s"] if imitation else 0.0
+    ppo_s = last.get("wall_s", 0.0)
     card = {
         "name": "diablo-pair PPO",
         "files": {"torchscript": "policy.pt", "onnx": "policy.onnx",
@@ -117,11 +143,18 @@ def main(argv: list[str] | None = None) -> int:
         "onnx": {"input": "obs", "input_shape": [1, 17], "output": "actions",
                  "output_shape": [1, 5], "dtype": "float32"},
         "config": config,
-        "training": {"iteration": iteration, "env_steps": last.get("env_steps", 0),
-                     "wall_clock_s": round(last.get("wall_s", 0.0), 1),
-                     "env_steps_per_s": round(last.get("env_steps", 0)
-                                              / max(last.get("wall_s", 1.0), 1e-9), 1),
-                     "machine": "2 CPU cores, no GPU", "checkpoint": ckpt.name},
+        "training": {"iteration": iteration, "env_steps": last.get("env_steps", 0)
+                     + (imitation["samples"] if imitation else 0),
+                     "ppo_env_steps": last.get("env_steps", 0),
+                     "demonstration_steps": imitation["samples"] if imitation else 0,
+                     "wall_clock_s": round(warm_s + ppo_s, 1),
+                     "warm_start_wall_s": round(warm_s, 1), "ppo_wall_s": round(ppo_s, 1),
+                     "ppo_env_steps_per_s": round(last.get("env_steps", 0)
+                                                  / max(ppo_s, 1e-9), 1),
+                     "warm_start": imitation, "selection": args.selection,
+                     "machine": "2 CPU cores, no GPU", "checkpoint": ckpt.name,
+                     "run_iterations": all_rows[-1]["iteration"] + 1 if all_rows else 0},
+        "from_scratch": compare,
         "git_commit": git_commit(),
         "results": results,
     }

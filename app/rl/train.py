@@ -144,6 +144,7 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     seed_everything(config.seed)
     torch.set_num_threads(2)  # the workers are idle while PPO updates
     log_dir.mkdir(parents=True, exist_ok=True)
+    (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     env = VecPathEnv(config.env)
     venv = RslVecEnv(env, config.env.time_limit)
     runner = OnPolicyRunner(venv, config.ppo.runner_cfg(), str(log_dir), device="cpu")
@@ -216,7 +217,6 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
                else 0, "wall_s": wall, "env_steps_per_s": (curve[-1]["env_steps"] / wall)
                if curve else 0.0, "checkpoint": str(final)}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     return summary
 
 
