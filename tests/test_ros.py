@@ -438,3 +438,58 @@ def test_exported_mcap_reads_back_with_rosbags(tmp_path):
     assert not motion[:, 3].any()
     np.testing.assert_allclose(np.array(errors)[:, :4], s.errors, atol=1e-6)
     assert paths == [len(p) for _, _, p, _ in s.paths()]
+
+
+BROWSER_LIVE = r"""
+import sys, threading, time
+from app.paths import Path
+from app.ros import drive
+from app.ros.bridge import RosNode, run_live
+from app.session.recorder import Recorder
+
+path = Path.from_file(sys.argv[1])
+app = drive.browser_controller_app(path, sys.argv[3], 0)
+get = drive.app_controller_getter(app)
+assert get().name == "manual", get().name
+stop = threading.Event()
+
+def press_w():  # what holding W in the browser does: the key fires again and again
+    while not stop.is_set():
+        app.runner.teleop_drive(1.0, 0.0)
+        time.sleep(0.1)
+
+threading.Thread(target=press_w, daemon=True).start()
+node = RosNode("browser_live", wait_master=10)
+recorder = Recorder(sys.argv[2], source="drive-live")
+try:
+    rc = run_live(node, get, path, duration=3.0, recorder=recorder)
+finally:
+    stop.set()
+    recorder.close()
+    node.shutdown()
+    app.stop()
+print("rc", rc)
+"""
+
+
+def test_live_mode_with_the_browsers_teleop(ros_env, tmp_path):
+    """`drive live --controller browser`: the web app's Manual mode drives the robots (the
+    simulator as the robots) over ROS; its own simulation stays paused."""
+    script = tmp_path / "browser_live.py"
+    script.write_text(BROWSER_LIVE)
+    record = tmp_path / "teleop.session.jsonl"
+    sim = _start(["-m", "app", "drive", "sim", "--path", str(STRAIGHT)], ros_env)
+    try:
+        env = dict(ros_env, PYTHONPATH=str(ROOT))
+        live = subprocess.run([sys.executable, str(script), str(STRAIGHT), str(record),
+                               str(tmp_path / "no_policy.pt")], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=120)
+        assert live.returncode == 0 and "rc 0" in live.stdout, live.stdout + live.stderr
+        assert sim.poll() is None, _stop(sim)
+    finally:
+        _stop(sim, signal.SIGINT)
+    s = load_session(record)
+    assert s.complete and len(s) == 150
+    assert s.header["controller"] == "manual"
+    assert s.cmd_ego[:, 0].max() > 0.2, "the teleop's forward command reached /cmd_vel"
+    assert s.progress[-1] > 0.3, "the payload advanced on the simulated robots"

@@ -75,10 +75,14 @@ def parser() -> argparse.ArgumentParser:
                                     "Stops the robots at the end of the path, when the task "
                                     "fails (payload off the path, robot distance out of "
                                     "range, payload dropped), after --duration, or on Ctrl-C. "
-                                    "The browser's teleop drives the robots through the web "
-                                    "app's ROS mode (app.ros.bridge.run_live).")
+                                    "--controller browser serves the web app and drives the "
+                                    "robots with whatever its mode switch selects (Manual: "
+                                    "the browser's teleop pad and keys).")
     lv.add_argument("--path", required=True, help="path file (CSV x,y, world frame)")
-    lv.add_argument("--controller", choices=("policy", "baseline"), default="policy")
+    lv.add_argument("--controller", choices=("policy", "baseline", "browser"),
+                    default="policy")
+    lv.add_argument("--port", type=int, default=8080,
+                    help="web app port for --controller browser (127.0.0.1 only)")
     lv.add_argument("--policy", help="policy file (.pt), default policies/policy.pt")
     lv.add_argument("--record", metavar="OUT", help="record the run to this session file")
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
@@ -112,6 +116,30 @@ def _height(value: str):
     return value if value in ("max", "mid") else float(value)
 
 
+def browser_controller_app(path, policy: str | None, port: int):
+    """The web app whose mode switch (and Manual teleop) drives the real robots. Its own
+    simulation stays paused: the browser is the control panel, the robots are real."""
+    from app.ui.server import DEFAULT_POLICY, App
+
+    app = App(path, port=port, policy_file=policy or DEFAULT_POLICY, verbose=False,
+              load_policy_async=False).start()
+    app.runner.set_mode("manual").result(5.0)
+    app.runner.pause("Driving the real robots over ROS: the simulation is paused").result(5.0)
+    print(f"drive: browser control at {app.url} (Manual mode: pad or W/A/S/D)",
+          file=sys.stderr)
+    return app
+
+
+def app_controller_getter(app):
+    """The controller the browser's mode switch selects now (Idle if it is not available)."""
+
+    def current():
+        runner = app.runner
+        return runner.controllers.get(runner.snapshot.mode, runner.controllers["idle"])
+
+    return current
+
+
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     from app.ros.env import MasterUnavailable, RosUnavailable
@@ -122,6 +150,7 @@ def main(argv: list[str]) -> int:
               file=sys.stderr)
     recorder = None
     node = None
+    app = None
     try:
         # Everything that can fail on user input is checked before the node starts.
         if args.mode == "replay":
@@ -134,7 +163,10 @@ def main(argv: list[str]) -> int:
             from app.paths import Path
 
             path = Path.from_file(args.path)
-        if args.mode == "live":
+        if args.mode == "live" and args.controller == "browser":
+            app = browser_controller_app(path, args.policy, args.port)
+            controller = app_controller_getter(app)
+        elif args.mode == "live":
             from app.evaluate import make_controller
 
             controller = make_controller(args.controller, path, args.policy)
@@ -179,3 +211,5 @@ def main(argv: list[str]) -> int:
                   file=sys.stderr)
         if node is not None:
             node.shutdown()
+        if app is not None:
+            app.stop()
