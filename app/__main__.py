@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
+        if (exc.name or "").split(".")[0] == "app":
+            raise  # a bug of ours, not a missing dependency
         print(f"error: `{command}` needs the module {exc.name!r}, which is not installed",
               file=sys.stderr)
         return 2
