@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from app.cli import CliError, print_result
+
 COMMANDS = ("serve", "eval", "table", "train", "export", "drive", "bench")
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit status 2."""
 
 
 def _serve(argv: list[str]) -> int:
@@ -41,11 +38,7 @@ def _bench(argv: list[str]) -> int:
         from app.bench import physics_bench
 
         result = physics_bench(seconds=args.seconds)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k}: {v}")
+    print_result(result, args.json)
     return 0
 
 

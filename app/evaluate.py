@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path as FsPath
 
+from app.cli import print_result
 from app.control.base import Controller
 from app.episode import BUMP_LAYOUTS, Episode, place_bumps, sim_config_for
 from app.metrics import PAPER_TABLE_I, PAPER_TABLE_II
@@ -98,11 +99,7 @@ def eval_main(argv: list[str]) -> int:
     controller = make_controller(args.controller, path, args.policy)
     result = run_episode(path, controller, args.payload, args.height, args.bumps, args.seed,
                          recorder)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k}: {v}")
+    print_result(result, args.json)
     return 0
 
 
