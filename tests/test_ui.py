@@ -33,13 +33,13 @@ from app.ui.wsclient import BackgroundClients
 ROOT = FsPath(__file__).resolve().parents[1]
 
 
-def wait_for(cond, timeout: float = 10.0, what: str = "condition"):
+def wait_for(cond, timeout: float = 10.0, what: str = "condition", poll: float = 0.02):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         value = cond()
         if value:
             return value
-        time.sleep(0.02)
+        time.sleep(poll)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 

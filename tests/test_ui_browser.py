@@ -23,6 +23,7 @@ import pytest
 from app.model import scene as model_scene
 from app.paths import Path
 from app.ui.server import App
+from tests.test_ui import wait_for as shared_wait_for
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -38,13 +39,7 @@ if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` instal
 
 
 def wait_for(cond, timeout: float = 15.0, what: str = "condition"):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    return shared_wait_for(cond, timeout, what, poll=0.05)
 
 
 def distance_to_polyline(p, pts: np.ndarray) -> float:

@@ -3,7 +3,6 @@ MLP, deterministic mean action), fed the 17-vector observation of :mod:`app.task
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +51,3 @@ class PolicyController(Controller):
             out = self.module(torch.as_tensor(inp.obs, dtype=torch.float32).reshape(1, OBS_DIM))
         return np.clip(out.numpy().reshape(5).astype(float), -ACTION_LIMITS, ACTION_LIMITS)
 
-
-def policy_card(file: str | Path) -> dict:
-    """The JSON card beside a policy (``policy.json``), or {} if there is none."""
-    card = Path(file).with_suffix(".json")
-    try:
-        return json.loads(card.read_text())
-    except (OSError, ValueError):
-        return {}

@@ -352,11 +352,6 @@ class World:
     def time(self) -> float:
         return float(self.data.time)
 
-    def _ego_to_follower(self) -> np.ndarray:
-        q = self.data.qpos
-        e, f = self._base_qadr
-        return geometry.relative(q[[e, e + 1, e + 3]], q[[f, f + 1, f + 3]])
-
     def planar_poses(self) -> np.ndarray:
         """(3, 3): ego, follower, payload as (x, y, yaw); the fast path for controllers."""
         q = self.data.qpos
