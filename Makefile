@@ -3,17 +3,32 @@ PY ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test install install-test system-deps lint bench
+.PHONY: run test install install-test system-deps lint bench lock
+
+LOCK := requirements.lock
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
 
-install: $(BIN)/python
-	$(BIN)/pip install -q -e .
+# Everything from the lock (exact versions, hashes checked, nothing resolved), then the
+# project itself without dependencies. The stamp re-runs it when the lock changes.
+$(VENV)/.installed: $(LOCK) pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
+	touch $@
 
-install-test: $(BIN)/python
-	$(BIN)/pip install -q -e ".[dev]"
+install: $(VENV)/.installed
+
+install-test: $(VENV)/.installed
+
+# Regenerate the lock after changing dependencies in pyproject.toml (a deliberate change:
+# commit the new lock with it). pip's own configuration on this machine supplies the CPU
+# build of torch (/opt/wheels), so its hash is the one recorded.
+lock: $(BIN)/python
+	$(BIN)/python -m pip install -q pip-tools
+	$(BIN)/pip-compile -q --generate-hashes --allow-unsafe --extra dev --strip-extras \
+	  -o $(LOCK) pyproject.toml
 
 run: install
 	$(BIN)/python -m app

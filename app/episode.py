@@ -16,7 +16,14 @@ from app.control.base import ControlInput, Controller
 from app.metrics import TrackingMetrics
 from app.paths import Path
 from app.sim.world import SimConfig, StepInfo, World
-from app.task import ACTION_LIMITS, PathTask, StepResult, TaskConfig
+from app.task import (
+    PathTask,
+    StepResult,
+    TaskConfig,
+    observation_noise,
+    perturb_action,
+    sanitize_action,
+)
 
 BUMP_LAYOUTS = {"none": (), "single": (2.0,), "dual": (1.5, 3.0)}  # arc length of each bump
 BUMP_HEIGHT = 0.03
@@ -116,25 +123,27 @@ class Episode:
         self.event("mode", controller=controller.name)
 
     def control_input(self) -> ControlInput:
-        obs = self.task.noisy(self.last.obs[0], self.rng)
-        return ControlInput(self.world.time, self.world.planar_poses(), obs, self.path)
+        sigma = self.task_config.obs_noise
+        obs = observation_noise(self.last.obs[0], sigma, self.rng)
+        extra = observation_noise(self.last.extra[0], sigma, self.rng)
+        return ControlInput(self.world.time, self.world.planar_poses(), obs, self.path, extra)
 
     def step(self, command=None) -> EpisodeStep:
         """Advance one control period with the controller's command (or ``command``)."""
         cmd = self.controller.act(self.control_input()) if command is None else command
-        cmd = np.clip(np.asarray(cmd, dtype=float).reshape(5), -5.0, 5.0)
-        applied = np.clip(self.task.perturb_action(cmd, self.rng), -ACTION_LIMITS,
-                          ACTION_LIMITS)
-        info = self.world.step(applied)
+        sent = sanitize_action(np.asarray(cmd, dtype=float).reshape(5))
+        applied = perturb_action(sent, self.task_config.action_noise, self.rng)
+        info = self.world.step(applied,
+                               follower_conversion=self.controller.follower_conversion)
         s = self.world.state()
         r = self.task.evaluate(self.world.planar_poses()[None], np.array([s.payload[2]]),
-                               np.array([s.time]), applied[None])
+                               np.array([s.time]), sent[None])
         self.last = r
         self.steps += 1
         self.metrics.add(s.time, float(r.paper_cte[0]), float(r.paper_he[0]),
                          float(r.geo_cte[0]), float(r.geo_he[0]))
         done = bool(r.done[0]) or s.dropped
-        step = EpisodeStep(info, r, applied, done)
+        step = EpisodeStep(info, r, sent, done)
         for listener in list(self.listeners):
             listener.on_step(self, step)
         return step

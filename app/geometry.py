@@ -110,3 +110,38 @@ def follower_body_twist_scalar(ego, follower, rel) -> tuple[float, float, float]
     th = eyaw - fyaw
     ct, st = math.cos(th), math.sin(th)
     return ct * vx - st * vy + py * w, st * vx + ct * vy - px * w, w
+
+
+def paper_node_follower_speed(ego, follower, rel) -> float:
+    """The follower's forward speed as the paper's real-robot node computes it.
+
+    Not the SE(2) adjoint: ``((v_fx + v_fy) - (B + D)) / (A + C)`` with d = yaw_e - yaw_f,
+    A = cos d, C = sin(-d) and B, D the w_f terms of DESIGN.md ("The paper's real-robot
+    node"). The paper's training environment uses the same formula, clamped to +/-0.5 m/s;
+    it is singular where cos d + sin(-d) = 0 (d = 135 deg), where this returns 0.
+    """
+    xe, ye, yaw_e = ego
+    xf, yf, yaw_f = follower
+    v_fx, v_fy, w_f = rel
+    d = yaw_e - yaw_f
+    a, c = math.cos(d), math.sin(-d)
+    ce, se = math.cos(yaw_e), math.sin(yaw_e)
+    b = w_f * (yf * ce + xe * se - ye * ce - xf * se)
+    dd = w_f * (xe * ce - xf * ce + ye * se - yf * se)
+    den = a + c
+    if abs(den) < 1e-6:
+        return 0.0
+    return max(-0.5, min(0.5, ((v_fx + v_fy) - (b + dd)) / den))
+
+
+FOLLOWER_CONVERSIONS = ("adjoint", "paper_node")
+
+
+def follower_command(conversion: str, ego, follower, rel) -> tuple[float, float, float]:
+    """The follower's executable body twist (v, w) and the lateral speed it cannot execute,
+    from its twist relative to the ego: through the adjoint (ours) or the paper node's
+    formula (``paper_node``, which has no lateral part)."""
+    if conversion == "paper_node":
+        return paper_node_follower_speed(ego, follower, rel), rel[2], 0.0
+    vx, vy, w = follower_body_twist_scalar(ego, follower, rel)
+    return vx, w, vy

@@ -1,24 +1,34 @@
 """The path-carrying task: observation, reward and terminations, shared by every front end.
 
-Training (a batch of worlds), evaluation and the browser (one world) all call the same
-:class:`PathTask`, so the policy sees the same 17 numbers everywhere. Everything is an array
-over a batch of B worlds; a single world is B = 1.
+Training (a batch of worlds), evaluation, the browser and the ROS bridge (one world) all
+call the same :class:`PathTask`, so the policy sees the same numbers everywhere. Everything
+is an array over a batch of B worlds; a single world is B = 1.
 
-Observation (17), the order of the paper's real-robot ONNX node:
- 0 d_r   robot distance                  8 heading of ego relative to payload
- 1 e_h   heading error (paper)           9 heading of payload relative to follower
+Observation ``obs`` (17): exactly the inputs of the paper's real-robot ONNX node, in its
+order and conventions (DESIGN.md, "The paper's real-robot node"):
+ 0 d_r   robot distance                  8 yaw_e - yaw_p
+ 1 e_h   heading error (paper)           9 yaw_p - yaw_f
  2 e_c   cross-track error (paper)      10-11 payload position in the ego frame
- 3-7     previous action (5)            12-13 follower position in the payload frame
-                                        14 ego-follower relative heading
+ 3-7     previous action (5, clipped)   12-13 follower position in the payload frame
+                                        14 yaw_e - yaw_f
                                         15-16 follower position in the ego frame
-``e_c`` is the paper's distance to the nearest waypoint, given the sign of the side the
-payload is on (+ left of the path): the unsigned distance leaves the policy guessing which
-way to steer. ``e_h`` is wrapped to [-pi, pi].
+``e_c`` is the unsigned distance to the nearest waypoint, as the node passes it. Angles are
+wrapped to [-pi, pi] (the node does not wrap; on paths whose heading stays inside
+(-pi/2, pi/2) and normal formations the two agree).
+
+``extra`` (9): what a policy may get beyond the paper's inputs (the ``preview`` layout of
+:mod:`app.rl.layouts`): the signed cross-track error (+ left of the path) and the path
+ahead, four points at PREVIEW_AHEAD metres of arc length past the nearest waypoint, in the
+payload frame (x, y each).
+
+One action pipeline (:func:`sanitize_action`, :func:`perturb_action`) and one observation
+noise (:func:`observation_noise`) serve every front end: the previous action in the
+observation is the clipped action that was sent, never the noisy one the world executed.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,10 +36,12 @@ from app import geometry
 from app.paths import Path
 from app.sim.world import ACTION_LIMITS, DROP_Z
 
-__all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "ACT_DIM", "PathTask", "TaskConfig",
-           "StepResult", "observation", "reward"]
+__all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
+           "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
+           "observation_noise", "REWARDS"]
 
 OBS_DIM = 17
+EXTRA_DIM = 9
 ACT_DIM = 5
 OBS_NAMES = (
     "robot_distance", "heading_error", "cross_track_error",
@@ -38,6 +50,9 @@ OBS_NAMES = (
     "payload_x_in_ego", "payload_y_in_ego", "follower_x_in_payload", "follower_y_in_payload",
     "ego_follower_heading", "follower_x_in_ego", "follower_y_in_ego",
 )
+PREVIEW_AHEAD = (0.25, 0.5, 1.0, 1.5)  # m of arc length past the nearest waypoint
+EXTRA_NAMES = ("signed_cross_track_error",) + tuple(
+    f"path_{axis}_{d:g}m_in_payload" for d in PREVIEW_AHEAD for axis in ("x", "y"))
 ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 
 DISTANCE_LIMITS = (0.5, 1.75)
@@ -45,6 +60,27 @@ CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
 SEARCH_WINDOW = 1.0  # m of arc length around the last nearest waypoint
+REWARDS = ("paper", "precise")
+
+
+def sanitize_action(raw) -> np.ndarray:
+    """What is sent: a (..., 5) command with NaN/inf made 0 and clipped to the limits (the
+    paper node's clip). The observation's previous action is this."""
+    a = np.nan_to_num(np.asarray(raw, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(a, -ACTION_LIMITS, ACTION_LIMITS)
+
+
+def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """What the world executes: the sent action with Gaussian actuation noise, clipped."""
+    if sigma <= 0:
+        return sent
+    return np.clip(sent + rng.normal(0.0, sigma, np.shape(sent)), -ACTION_LIMITS,
+                   ACTION_LIMITS)
+
+
+def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian sensor noise on observations (the same for obs and extra)."""
+    return x if sigma <= 0 else x + rng.normal(0.0, sigma, np.shape(x))
 
 
 @dataclass
@@ -52,6 +88,11 @@ class TaskConfig:
     obs_noise: float = 0.0  # sigma of Gaussian noise on observations (paper: 0.05)
     action_noise: float = 0.0  # sigma on actions
     time_limit: float = TIME_LIMIT
+    reward: str = "paper"  # "paper" (the paper's code) or "precise" (see reward_terms)
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
 
     @classmethod
     def for_evaluation(cls, path: Path) -> TaskConfig:
@@ -63,7 +104,8 @@ class TaskConfig:
 class StepResult:
     """Per-world arrays (B,) of one control step."""
 
-    obs: np.ndarray  # (B, 17) noiseless observation
+    obs: np.ndarray  # (B, 17) noiseless observation, the paper node's inputs
+    extra: np.ndarray  # (B, 9) signed cross-track error and the path preview
     reward: np.ndarray
     paper_cte: np.ndarray  # unsigned, the paper's metric
     paper_he: np.ndarray
@@ -77,10 +119,11 @@ class StepResult:
     off_path: np.ndarray  # e_c >= 0.5
     bad_distance: np.ndarray
     timeout: np.ndarray
+    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def observation(poses: np.ndarray, e_c, e_h, prev_action) -> np.ndarray:
-    """The 17-vector from planar poses (B, 3, 3) = ego, follower, payload (x, y, yaw)."""
+    """The paper node's 17 inputs from planar poses (B, 3, 3) = ego, follower, payload."""
     ego, fol, pay = poses[:, 0], poses[:, 1], poses[:, 2]
     pay_in_ego = geometry.relative(ego, pay)
     fol_in_pay = geometry.relative(pay, fol)
@@ -90,18 +133,60 @@ def observation(poses: np.ndarray, e_c, e_h, prev_action) -> np.ndarray:
         d_r[:, None], np.asarray(e_h)[:, None], np.asarray(e_c)[:, None], prev_action,
         geometry.wrap_angle(ego[:, 2] - pay[:, 2])[:, None],
         geometry.wrap_angle(pay[:, 2] - fol[:, 2])[:, None],
-        pay_in_ego[:, :2], fol_in_pay[:, :2], fol_in_ego[:, 2:3], fol_in_ego[:, :2],
+        pay_in_ego[:, :2], fol_in_pay[:, :2],
+        geometry.wrap_angle(ego[:, 2] - fol[:, 2])[:, None], fol_in_ego[:, :2],
     ], axis=1)
 
 
-def reward(e_c, e_h, v_payload, action, prev_action, d_r, dropped, off_path) -> np.ndarray:
-    """The paper's reward (its code): tracking x speed x smoothness, minus sparse penalties,
-    clipped at zero."""
+def path_preview(path: Path, payload: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+    """Points PREVIEW_AHEAD metres past the nearest waypoint, in the payload frame (B, 8);
+    past the end the path is continued straight along its last tangent."""
+    s_q = path.s[nearest][:, None] + np.asarray(PREVIEW_AHEAD)[None, :]
+    over = np.maximum(s_q - path.length, 0.0)
+    pts = path.point_at(np.minimum(s_q, path.length).ravel()).reshape(*s_q.shape, 2)
+    end_yaw = path.tangent_yaw[-1]
+    pts = pts + over[..., None] * np.array([np.cos(end_yaw), np.sin(end_yaw)])
+    d = pts - payload[:, None, :2]
+    c, s = np.cos(payload[:, 2])[:, None], np.sin(payload[:, 2])[:, None]
+    x, y = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
+    return np.stack([x, y], axis=-1).reshape(len(payload), -1)
+
+
+def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
+                 prev_action, d_r, dropped, off_path) -> dict[str, np.ndarray]:
+    """Every term of the chosen reward, and ``total`` (what PPO gets).
+
+    ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
+    exp(-0.05 |a - a_prev|) - 4 [bad distance] - 10 [dropped] - 10 [off path], clipped at
+    zero; v_payload is the payload's forward speed in its own frame. The clip makes the
+    penalties inert whenever the positive part is small, and exp(-7 e_c) is still 81% of
+    its maximum at 3 cm: it rewards speed, not precision.
+
+    ``precise``: reward per metre carried along the path, steep at the centimetre scale:
+    4 v_along (0.2 + 0.8 exp(-|e_c| / 0.02) exp(-|e_h| / 0.1)) exp(-0.05 |a - a_prev|),
+    with the geometric errors (the true distance to the polyline, so 0.1 m-spaced paths
+    are not penalised for the metric's floor), minus 10 on any failure, not clipped.
+    """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
-    r = 4.0 * np.exp(-7.0 * np.abs(e_c)) * np.exp(-3.0 * np.abs(e_h) / np.pi) * v_payload * smooth
-    bad_distance = (d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])
-    r = r - 4.0 * bad_distance - 10.0 * dropped - 10.0 * off_path
-    return np.maximum(r, 0.0)
+    bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)
+    dropped, off_path = np.asarray(dropped, float), np.asarray(off_path, float)
+    if kind == "paper":
+        track = np.exp(-7.0 * np.abs(e_c)) * np.exp(-3.0 * np.abs(e_h) / np.pi)
+        positive = 4.0 * track * v_forward * smooth
+        penalty = 4.0 * bad_distance + 10.0 * dropped + 10.0 * off_path
+        before_clip = positive - penalty
+        total = np.maximum(before_clip, 0.0)
+    else:
+        track = np.exp(-np.abs(geo_cte) / 0.02) * np.exp(-np.abs(geo_he) / 0.1)
+        positive = 4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
+        failed = np.maximum.reduce([bad_distance, dropped, off_path])
+        penalty = 10.0 * failed
+        before_clip = positive - penalty
+        total = before_clip
+    return {"track": track, "speed": v_forward if kind == "paper" else v_along,
+            "smooth": smooth, "positive": positive, "penalty_bad_distance": bad_distance,
+            "penalty_dropped": dropped, "penalty_off_path": off_path,
+            "before_clip": before_clip, "total": total}
 
 
 class PathTask:
@@ -119,7 +204,8 @@ class PathTask:
         self._last: StepResult | None = None
 
     def reset(self, poses: np.ndarray, payload_z: np.ndarray, env_ids=None) -> StepResult:
-        """Start (some of) the batch afresh; the nearest waypoint is searched globally."""
+        """Start (some of) the batch afresh; the nearest waypoint is searched globally.
+        The returned result is the whole batch's, with the others' state unchanged."""
         ids = np.arange(self.batch) if env_ids is None else np.asarray(env_ids)
         self.prev_action[ids] = 0.0
         xy = poses[ids, 2, :2]
@@ -128,10 +214,14 @@ class PathTask:
         far = np.hypot(*(self.path.points[near_start] - xy).T) > CTE_LIMIT
         self._hint[ids] = np.where(far, self.path.nearest_index(xy), near_start)
         self._prev_xy[ids] = poses[ids, 2, :2]
-        return self.evaluate(poses, payload_z, time=np.zeros(self.batch), action=None)
+        prev_xy = self._prev_xy.copy()
+        r = self.evaluate(poses, payload_z, time=np.zeros(self.batch), action=None)
+        self._prev_xy = prev_xy
+        return r
 
     def evaluate(self, poses: np.ndarray, payload_z, time, action=None) -> StepResult:
-        """Errors, observation, reward and terminations after a step with ``action``."""
+        """Errors, observation, reward and terminations after a step with ``action`` (the
+        sanitized action that was sent; None: no step, the previous action stays)."""
         xy, yaw = poses[:, 2, :2], poses[:, 2, 2]
         cte, he, idx = self.path.paper_errors(xy, yaw, hint=self._hint, window=SEARCH_WINDOW)
         geo_cte, geo_he, s_proj = self.path.geometric_errors(xy, yaw, hint=idx,
@@ -140,12 +230,14 @@ class PathTask:
         signed_cte = np.where(geo_cte >= 0.0, 1.0, -1.0) * cte
         prev = self.prev_action
         act = prev if action is None else np.asarray(action, dtype=float).reshape(self.batch, -1)
-        obs = observation(poses, signed_cte, he, act)
+        obs = observation(poses, cte, he, act)
+        extra = np.concatenate([signed_cte[:, None], path_preview(self.path, poses[:, 2], idx)],
+                               axis=1)
         d_r = obs[:, 0]
-        # Payload speed along the desired heading, from the change of position.
         vel = (xy - self._prev_xy) / self.dt
         desired = self.path.tangent_yaw[idx]
-        v_payload = vel[:, 0] * np.cos(desired) + vel[:, 1] * np.sin(desired)
+        v_along = vel[:, 0] * np.cos(desired) + vel[:, 1] * np.sin(desired)
+        v_forward = vel[:, 0] * np.cos(yaw) + vel[:, 1] * np.sin(yaw)
         self._prev_xy = xy.copy()
         dropped = np.asarray(payload_z) < DROP_Z
         off_path = cte >= CTE_LIMIT
@@ -154,22 +246,16 @@ class PathTask:
         success = ((self.path.distance_to_end(xy) <= GOAL_RADIUS)
                    & (s_proj >= self.path.length - 2 * GOAL_RADIUS))
         timeout = np.asarray(time) >= self.config.time_limit
-        r = reward(cte, he, v_payload, act, prev, d_r, dropped, off_path)
+        terms = reward_terms(self.config.reward, e_c=cte, e_h=he, geo_cte=geo_cte,
+                             geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,
+                             prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path)
         if action is not None:
             self.prev_action = act.copy()
-        result = StepResult(obs=obs, reward=r, paper_cte=cte, paper_he=he, geo_cte=geo_cte,
-                            geo_he=geo_he, nearest=idx, progress=s_proj,
+        result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,
+                            paper_he=he, geo_cte=geo_cte, geo_he=geo_he, nearest=idx,
+                            progress=s_proj,
                             done=dropped | off_path | bad_distance | success | timeout,
                             success=success, dropped=dropped, off_path=off_path,
-                            bad_distance=bad_distance, timeout=timeout)
+                            bad_distance=bad_distance, timeout=timeout, reward_terms=terms)
         self._last = result
         return result
-
-    def noisy(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The observation a policy gets: with the configured Gaussian noise."""
-        s = self.config.obs_noise
-        return obs if s <= 0 else obs + rng.normal(0.0, s, obs.shape)
-
-    def perturb_action(self, action: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        s = self.config.action_noise
-        return action if s <= 0 else action + rng.normal(0.0, s, np.shape(action))

@@ -20,12 +20,16 @@ from app.task import ACTION_LIMITS
 class ControlInput:
     time: float
     poses: np.ndarray  # (3, 3): ego, follower, payload as (x, y, yaw)
-    obs: np.ndarray  # (17,) the policy observation (with noise if the task adds it)
+    obs: np.ndarray  # (17,) the paper node's inputs (with noise if the task adds it)
     path: Path | None
+    extra: np.ndarray | None = None  # (9,) signed cross-track error + path preview (task.py)
 
 
 class Controller:
     name = "controller"
+    # How the follower's part of the command becomes its body twist (geometry.follower_command):
+    # a policy trained for the paper's node says "paper_node" in its card.
+    follower_conversion = "adjoint"
 
     def reset(self) -> None:
         """Forget internal state (a new episode or a new path)."""

@@ -35,10 +35,14 @@ class ReactiveConfig:
     slow_on_error: float = 2.0  # speed scale 1 / (1 + k |heading error|)
 
 
-def reactive_action(obs: np.ndarray, c: ReactiveConfig) -> np.ndarray:
-    d_r, e_h, e_c = obs[0], obs[1], obs[2]
+def reactive_action(obs: np.ndarray, c: ReactiveConfig, signed_cte: float | None = None
+                    ) -> np.ndarray:
+    """``obs``: the paper's 17 inputs; ``signed_cte``: the side of the path (+ left), which
+    the paper's unsigned e_c lacks (without it the unsigned value is used)."""
+    d_r, e_h = obs[0], obs[1]
+    e_c = obs[2] if signed_cte is None else signed_cte
     ego_rel_payload = obs[8]
-    xf, yf, psi = obs[15], obs[16], obs[14]  # follower in the ego frame
+    xf, yf, psi = obs[15], obs[16], -obs[14]  # follower in the ego frame (14: yaw_e - yaw_f)
     ego_heading_err = geometry.wrap_angle(e_h - ego_rel_payload)
     steer = float(geometry.wrap_angle(ego_heading_err - math.atan(c.cross_gain * e_c)))
     v_e = c.speed / (1.0 + c.slow_on_error * abs(steer))
@@ -61,4 +65,5 @@ class ReactiveController(Controller):
         self.config = config or ReactiveConfig()
 
     def act(self, inp: ControlInput) -> np.ndarray:
-        return reactive_action(np.asarray(inp.obs, dtype=float), self.config)
+        signed = None if inp.extra is None else float(inp.extra[0])
+        return reactive_action(np.asarray(inp.obs, dtype=float), self.config, signed)

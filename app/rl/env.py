@@ -2,14 +2,21 @@
 
 Each worker process owns a slice of the worlds and steps them with MuJoCo; observation,
 reward and terminations come from :class:`app.task.PathTask` (the same code the browser
-and ``eval`` use), batched over the worlds that share a path. The main process only sees
+and ``eval`` use), batched over the worlds that share a path, and the same action pipeline
+(``sanitize_action``, ``perturb_action``) and observation noise. The main process only sees
 arrays, so PPO runs there while the workers are idle, and vice versa.
+
+What a step returns per world: the actor's input (the layout's, with noise), the critic's
+(noiseless, privileged: ``app.layouts.CRITIC``), the reward, done, time-out (a time limit,
+not a failure: PPO bootstraps it), and for every episode that ended a row of
+``EPISODE_FIELDS`` (its return, length, cause and the sum of every reward term), so training
+logs what happened without reading any learner's internals.
 
 Domain randomisation at every reset (DESIGN.md, the paper): payload friction 0.4-0.7 and
 mass 1.0-2.15 kg, payload size around S1 (and, as documented in the policy card, around S2
 for a third of the episodes), leg height 0.14-0.27 m, start anywhere along the path with
-lateral and heading offsets, small offsets of each robot, Gaussian noise (sigma 0.05) on
-observations and actions.
+lateral and heading offsets, small offsets of each robot, actuator delay 0-20 ms, Gaussian
+noise on observations and actions.
 """
 
 from __future__ import annotations
@@ -17,46 +24,54 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
 from app import paths as P
+from app.layouts import CRITIC, layout
 from app.model import dimensions as D
+from app.rl.routes import TRAIN, routes
 from app.sim.world import CONTROL_DT, SimConfig, World
-from app.task import ACT_DIM, ACTION_LIMITS, OBS_DIM, PathTask, TaskConfig
+from app.task import (
+    ACT_DIM,
+    PathTask,
+    TaskConfig,
+    observation_noise,
+    perturb_action,
+    sanitize_action,
+)
 
 GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths.py", "paths/gradual_sine.csv"))
+TERM_NAMES = ("track", "speed", "smooth", "positive", "penalty_bad_distance",
+              "penalty_dropped", "penalty_off_path", "before_clip", "total")
+CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics")
+EPISODE_FIELDS = ("return", "length") + CAUSES + tuple(f"term_{t}" for t in TERM_NAMES)
 
 
-def training_paths() -> list[tuple[str, np.ndarray]]:
-    """The paper's training path, mirrored and sparse copies, and a few generated shapes
-    (none of them is an evaluation path)."""
+def training_paths(seed: int = 0, count: int = 30) -> list[tuple[str, np.ndarray]]:
+    """The paper's training path (and its mirror) and ``count`` generated routes (turns
+    down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py). None of them is
+    an evaluation path; validation uses another seed stream."""
     mirror = GRADUAL_SINE * [1.0, -1.0]
-    return [
-        ("gradual_sine", GRADUAL_SINE),
-        ("gradual_sine_mirrored", mirror),
-        ("gradual_sine_sparse", P.resample(GRADUAL_SINE, 0.1)),
-        ("mirrored_sparse", P.resample(mirror, 0.1)),
-        ("s_curve", P.s_curve(radius=3.5, angle=1.0, lead=1.0, spacing=0.005)),
-        ("s_curve_mirrored_sparse", P.s_curve(radius=3.0, angle=1.1, lead=1.0,
-                                              spacing=0.1) * [1.0, -1.0]),
-        ("arc_left", P.arc(3.0, 2.5, spacing=0.005)),
-        ("arc_right_sparse", P.arc(5.0, -2.5, spacing=0.1)),
-    ]
+    return [("gradual_sine", GRADUAL_SINE), ("gradual_sine_mirrored", mirror),
+            *routes(count, seed, TRAIN)]
 
 
 @dataclass
 class EnvConfig:
     num_envs: int = 128
     num_workers: int = 2
-    obs_noise: float = 0.05
-    action_noise: float = 0.05
+    layout: str = "paper"  # app/layouts.py: the actor's inputs and the follower conversion
+    reward: str = "precise"  # app/task.py: "paper" or "precise"
+    obs_noise: float = 0.005  # sigma (m, rad, m/s): the paper's 0.05 swamps cm tracking
+    action_noise: float = 0.02
     payload_friction: tuple[float, float] = (0.4, 0.7)
     payload_mass: tuple[float, float] = (1.0, 2.15)
     s2_fraction: float = 1 / 3  # episodes with an S2-like payload
     size_jitter: float = 0.1  # relative
     leg_height: tuple[float, float] = D.LEG_RANGE
-    lateral_offset: float = 0.25  # m, start offset across the path
+    lateral_offset: float = 0.15  # m, start offset across the path
     heading_offset: float = 0.15  # rad
     robot_offset: float = 0.04  # m, each robot's own start offset
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
@@ -70,11 +85,11 @@ class WorldBatch:
 
     def __init__(self, config: EnvConfig, env_ids: np.ndarray):
         self.config = config
+        self.layout = layout(config.layout)
         self.ids = np.asarray(env_ids)
         self.n = len(self.ids)
         self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
-        task_cfg = TaskConfig(obs_noise=config.obs_noise, action_noise=config.action_noise,
-                              time_limit=config.time_limit)
+        task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward)
         self.path_objs = [P.Path(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # Worlds that share a path share one batched PathTask (paths without worlds: none).
@@ -83,10 +98,14 @@ class WorldBatch:
         self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
                       for k, g in groups if len(g)]
         self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
-        self.obs = np.zeros((self.n, OBS_DIM))
+        self.actor_obs = np.zeros((self.n, self.layout.dim))
+        self.critic_obs = np.zeros((self.n, CRITIC.dim))
         self.poses = np.zeros((self.n, 3, 3))
         self.payload_z = np.zeros(self.n)
         self.times = np.zeros(self.n)
+        self.ep_return = np.zeros(self.n)
+        self.ep_length = np.zeros(self.n)
+        self.ep_terms = np.zeros((self.n, len(TERM_NAMES)))
 
     # -- randomisation ---------------------------------------------------------------------
     def _random_config(self, i: int) -> SimConfig:
@@ -119,54 +138,82 @@ class WorldBatch:
         self.payload_z[i] = w.data.qpos[w._payload_qadr + 2]
         self.times[i] = w.time
 
+    def _store(self, rows: np.ndarray, r) -> None:
+        """Actor and critic inputs of ``rows`` from a PathTask result (same order)."""
+        self.actor_obs[rows] = self.layout.assemble(r.obs, r.extra)
+        self.critic_obs[rows] = CRITIC.assemble(r.obs, r.extra,
+                                                np.stack([r.geo_cte, r.geo_he], axis=1))
+
     def _reset_envs(self, local: np.ndarray) -> None:
         for i in local:
             self.worlds[i].reset(self._random_config(int(i)))
             self._read(int(i))
+        self.ep_return[local] = 0.0
+        self.ep_length[local] = 0.0
+        self.ep_terms[local] = 0.0
         for k, g in enumerate(self.groups):
             sel = np.flatnonzero(np.isin(g, local))
             if len(sel):
                 r = self.tasks[k].reset(self.poses[g], self.payload_z[g], env_ids=sel)
-                self.obs[g[sel]] = r.obs[sel]
+                self._store(g[sel], _rows(r, sel))
 
-    def reset_all(self) -> np.ndarray:
+    def _observations(self) -> tuple[np.ndarray, np.ndarray]:
+        return (observation_noise(self.actor_obs, self.config.obs_noise, self.rng),
+                self.critic_obs.copy())
+
+    def reset_all(self) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(np.arange(self.n))
-        return self._noisy(self.obs)
-
-    def _noisy(self, obs: np.ndarray) -> np.ndarray:
-        s = self.config.obs_noise
-        return obs + self.rng.normal(0.0, s, obs.shape) if s > 0 else obs.copy()
+        return self._observations()
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, actions: np.ndarray):
-        s = self.config.action_noise
-        noisy = actions + self.rng.normal(0.0, s, actions.shape) if s > 0 else actions
-        applied = np.clip(noisy, -ACTION_LIMITS, ACTION_LIMITS)
+        """One control period of every world: (actor obs, critic obs, reward, done,
+        time-out, ended-episode rows). The returned observations of a world that ended are
+        its new episode's first."""
+        sent = sanitize_action(actions)
+        applied = perturb_action(sent, self.config.action_noise, self.rng)
+        conversion = self.layout.follower_conversion
         crashed = np.zeros(self.n, dtype=bool)
         for i, w in enumerate(self.worlds):
-            crashed[i] = w.step(applied[i]).physics_error is not None
+            crashed[i] = w.step(applied[i], follower_conversion=conversion
+                                ).physics_error is not None
             self._read(i)
         reward = np.zeros(self.n)
-        done = np.zeros(self.n, dtype=bool)
-        timeout = np.zeros(self.n, dtype=bool)
-        info = np.zeros((self.n, 4))  # success, dropped, off_path, bad_distance
+        causes = np.zeros((self.n, len(CAUSES)), dtype=bool)
+        terms = np.zeros((self.n, len(TERM_NAMES)))
         for k, g in enumerate(self.groups):
-            # The task sees the clipped policy action (what it asked for, within limits).
-            r = self.tasks[k].evaluate(self.poses[g], self.payload_z[g], self.times[g],
-                                       np.clip(actions[g], -ACTION_LIMITS, ACTION_LIMITS))
-            self.obs[g] = r.obs
-            reward[g], done[g], timeout[g] = r.reward, r.done, r.timeout & ~(
-                r.dropped | r.off_path | r.bad_distance)
-            info[g] = np.stack([r.success, r.dropped, r.off_path, r.bad_distance], axis=1)
+            # The task sees the action that was sent (clipped), as the paper's node does.
+            r = self.tasks[k].evaluate(self.poses[g], self.payload_z[g], self.times[g], sent[g])
+            self._store(g, r)
+            reward[g] = r.reward
+            fail = r.dropped | r.off_path | r.bad_distance
+            causes[g] = np.stack([r.success & ~fail, r.dropped, r.off_path, r.bad_distance,
+                                  r.timeout & ~fail & ~r.success, np.zeros(len(g), bool)],
+                                 axis=1)
+            terms[g] = np.stack([r.reward_terms[t] for t in TERM_NAMES], axis=1)
         # A world the physics had to reset (it says so) ends its episode with no reward:
         # its jump back to the start would read as a huge payload speed.
         reward[crashed] = 0.0
-        done |= crashed
-        timeout &= ~crashed
+        causes[crashed] = False
+        causes[crashed, CAUSES.index("physics")] = True
+        done = causes.any(axis=1)
+        timeout = causes[:, CAUSES.index("timeout")].copy()
+        self.ep_return += reward
+        self.ep_length += 1
+        self.ep_terms += terms
         ended = np.flatnonzero(done)
+        rows = np.concatenate([self.ep_return[ended, None], self.ep_length[ended, None],
+                               causes[ended].astype(float), self.ep_terms[ended]], axis=1)
         if len(ended):
             self._reset_envs(ended)
-        return self._noisy(self.obs), reward, done, timeout, info
+        actor, critic = self._observations()
+        return actor, critic, reward, done, timeout, rows
+
+
+def _rows(r, sel: np.ndarray):
+    """The ``sel`` rows of a StepResult's obs, extra and geometric errors."""
+    return SimpleNamespace(obs=r.obs[sel], extra=r.extra[sel], geo_cte=r.geo_cte[sel],
+                           geo_he=r.geo_he[sel])
 
 
 def _worker(conn, config: EnvConfig, env_ids) -> None:
@@ -191,7 +238,8 @@ class VecPathEnv:
         if c.num_envs < 1 or c.num_workers < 1:
             raise ValueError("num_envs and num_workers must be >= 1")
         self.num_envs = c.num_envs
-        self.num_obs, self.num_actions = OBS_DIM, ACT_DIM
+        self.num_obs, self.num_actions = layout(c.layout).dim, ACT_DIM
+        self.num_critic_obs = CRITIC.dim
         slices = np.array_split(np.arange(c.num_envs), min(c.num_workers, c.num_envs))
         self.slices = slices
         self._local: WorldBatch | None = None
@@ -208,12 +256,13 @@ class VecPathEnv:
                 self._conns.append(parent)
                 self._procs.append(p)
 
-    def reset(self) -> np.ndarray:
+    def reset(self) -> tuple[np.ndarray, np.ndarray]:
         if self._local:
             return self._local.reset_all()
         for conn in self._conns:
             conn.send(("reset", None))
-        return np.concatenate([conn.recv() for conn in self._conns])
+        parts = [conn.recv() for conn in self._conns]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(2))
 
     def step(self, actions: np.ndarray):
         actions = np.asarray(actions, dtype=np.float64)
@@ -222,7 +271,7 @@ class VecPathEnv:
         for conn, ids in zip(self._conns, self.slices, strict=True):
             conn.send(("step", actions[ids]))
         parts = [conn.recv() for conn in self._conns]
-        return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(6))
 
     def close(self) -> None:
         for conn in self._conns:

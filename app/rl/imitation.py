@@ -7,9 +7,10 @@ randomised training env, where the executed action carries extra noise (DART-sty
 injection widens the states it sees), and PPO with the paper's reward then fine-tunes it.
 
 The teacher is :class:`app.control.reactive.ReactiveController`, which reads only the
-policy's 17 observations, so its actions are a function the network can represent (the
-path-reading baseline is not: cloned, it drifts off curves it cannot see coming). The
-teacher acts on the same noisy observation the student gets.
+paper's 17 observations and the signed cross-track error (noiseless, from the critic's
+inputs), so its actions are nearly a function the network can represent (the path-reading
+baseline is not: cloned, it drifts off curves it cannot see coming). Optional: the shipped
+policy is trained by PPO from scratch (policy card).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from app.control.base import ControlInput
 from app.control.reactive import ReactiveController
 from app.rl.env import EnvConfig, WorldBatch
-from app.task import ACTION_LIMITS
+from app.task import ACTION_LIMITS, OBS_DIM
 
 
 @dataclass
@@ -40,19 +41,20 @@ class ImitationConfig:
 def _collect(config: EnvConfig, env_ids, steps: int, extra_noise: float, seed: int):
     batch = WorldBatch(config, np.asarray(env_ids))
     rng = np.random.default_rng(seed)
-    obs = batch.reset_all()
+    obs, critic = batch.reset_all()
     teachers = [ReactiveController() for _ in range(batch.n)]
     xs, ys = [], []
     for _ in range(steps):
         labels = np.stack([
-            teachers[i].act(ControlInput(batch.times[i], batch.poses[i], obs[i],
-                                         batch.path_objs[batch.path_of[i]]))
+            teachers[i].act(ControlInput(batch.times[i], batch.poses[i], critic[i, :OBS_DIM],
+                                         batch.path_objs[batch.path_of[i]],
+                                         critic[i, OBS_DIM:]))
             for i in range(batch.n)])
         xs.append(obs.astype(np.float32))
         ys.append(labels.astype(np.float32))
         executed = np.clip(labels + rng.normal(0.0, extra_noise, labels.shape),
                            -ACTION_LIMITS, ACTION_LIMITS)
-        obs, _, done, _, _ = batch.step(executed)
+        obs, critic, _, done, _, _ = batch.step(executed)
         for i in np.flatnonzero(done):
             teachers[i].reset()
     return np.concatenate(xs), np.concatenate(ys)
@@ -68,19 +70,14 @@ def collect_demonstrations(env: EnvConfig, cfg: ImitationConfig) -> tuple[np.nda
 
 
 def fit_actor(actor, obs: np.ndarray, actions: np.ndarray, cfg: ImitationConfig) -> float:
-    """Fit an rsl_rl actor (MLPModel: obs normaliser + MLP) to (obs, action) pairs by MSE on
-    the mean action; returns the final mean squared error."""
+    """Fit the actor (ScaledMLPModel: fixed input scaling + MLP) to (obs, action) pairs by
+    MSE on the mean action; returns the final mean squared error."""
     import torch
 
     torch.manual_seed(cfg.seed)
     x = torch.as_tensor(obs, dtype=torch.float32)
     y = torch.as_tensor(actions, dtype=torch.float32)
     norm = actor.obs_normalizer
-    if hasattr(norm, "_mean"):  # EmpiricalNormalization: set its statistics from the data
-        norm._mean.copy_(x.mean(0, keepdim=True))
-        norm._var.copy_(x.var(0, keepdim=True))
-        norm._std.copy_(torch.sqrt(norm._var + norm.eps))
-        norm.count.fill_(len(x))
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=cfg.learning_rate)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
     n = len(x)
@@ -90,7 +87,7 @@ def fit_actor(actor, obs: np.ndarray, actions: np.ndarray, cfg: ImitationConfig)
         for k in range(0, n, cfg.batch_size):
             idx = perm[k:k + cfg.batch_size]
             with torch.no_grad():
-                xn = norm(x[idx]) if hasattr(norm, "_mean") else x[idx]
+                xn = norm(x[idx])
             pred = actor.mlp(xn)[:, : y.shape[1]]
             loss = torch.nn.functional.mse_loss(pred, y[idx])
             opt.zero_grad()
@@ -98,5 +95,5 @@ def fit_actor(actor, obs: np.ndarray, actions: np.ndarray, cfg: ImitationConfig)
             opt.step()
         sched.step()
     with torch.no_grad():
-        xn = norm(x) if hasattr(norm, "_mean") else x
+        xn = norm(x)
         return float(torch.nn.functional.mse_loss(actor.mlp(xn)[:, : y.shape[1]], y))

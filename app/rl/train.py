@@ -1,16 +1,19 @@
-"""``python -m app train``: PPO (rsl-rl-lib, the paper's library) on :class:`VecPathEnv`.
+"""``python -m app train``: PPO (rsl-rl-lib's PPO, the paper's library) on :class:`VecPathEnv`.
 
-The defaults are the paper's hyper-parameters (DESIGN.md): actor and critic MLPs 512-256-128
-ELU, clip 0.2, gamma 0.99, lambda 0.95, entropy 0.001, lr 3e-4 with the KL-adaptive
-schedule (desired KL 0.01), 5 epochs x 4 mini-batches, 48 steps per env. What differs is the
-scale: 128 worlds on two CPU cores instead of 4096 on a GPU.
+The loop is written out here (rollout, returns, update, log, checkpoint) on rsl-rl's public
+PPO API, so what is logged comes from the environment's own episode records, never from a
+learner's internals. The defaults are the paper's hyper-parameters (DESIGN.md): actor and
+critic MLPs 512-256-128 ELU, clip 0.2, gamma 0.99, lambda 0.95, entropy 0.001, lr 3e-4
+with the KL-adaptive schedule (desired KL 0.01), 5 epochs x 4 mini-batches, 48 steps per
+env. What differs, and why (policy card): 128 worlds on two CPU cores instead of 4096 on a
+GPU; a fixed input normalisation instead of a running one (the running one made PPO
+collapse); an asymmetric critic (privileged, noiseless inputs); a per-action initial std
+and a forward-speed output bias at the start; a choice of reward (``--reward``).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import random
 import sys
@@ -20,12 +23,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rsl_rl.algorithms import PPO
 from rsl_rl.env import VecEnv
-from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
-from app.rl.env import EnvConfig, VecPathEnv
+from app.layouts import CRITIC, LAYOUTS, layout
+from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
+from app.task import REWARDS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -35,7 +40,9 @@ class PPOConfig:
     num_steps_per_env: int = 48
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
-    init_std: float = 0.25
+    # v_e, w_e, v_fx, v_fy, w_f: about a fifth of each limit
+    init_std: tuple[float, ...] = (0.1, 0.2, 0.1, 0.1, 0.2)
+    output_bias: tuple[float, ...] = (0.25, 0.0, 0.25, 0.0, 0.0)  # start: both drive forward
     clip_param: float = 0.2
     gamma: float = 0.99
     lam: float = 0.95
@@ -47,21 +54,24 @@ class PPOConfig:
     num_mini_batches: int = 4
     value_loss_coef: float = 1.0
     max_grad_norm: float = 1.0
-    obs_normalization: bool = True
     save_interval: int = 50
 
-    def runner_cfg(self) -> dict:
-        model = {"class_name": "MLPModel", "hidden_dims": list(self.hidden_dims),
-                 "activation": self.activation, "obs_normalization": self.obs_normalization}
+    def runner_cfg(self, layout_name: str) -> dict:
+        """rsl-rl's configuration dictionary (actor: the layout; critic: privileged)."""
+        lay = layout(layout_name)
+        model = {"class_name": "app.rl.model:ScaledMLPModel",
+                 "hidden_dims": list(self.hidden_dims), "activation": self.activation}
         return {
             "num_steps_per_env": self.num_steps_per_env,
-            "save_interval": self.save_interval,
-            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
-            "logger": "tensorboard",
-            "check_for_nan": True,
-            "actor": {**model, "distribution_cfg": {"class_name": "GaussianDistribution",
-                                                    "init_std": self.init_std}},
-            "critic": dict(model),
+            "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+            "multi_gpu": None,
+            "actor": {**model, "input_offset": list(lay.offset), "input_scale": list(lay.scale),
+                      "init_std_per_output": list(self.init_std),
+                      "output_bias": list(self.output_bias),
+                      "distribution_cfg": {"class_name": "GaussianDistribution",
+                                           "init_std": 1.0}},
+            "critic": {**model, "input_offset": list(CRITIC.offset),
+                       "input_scale": list(CRITIC.scale)},
             "algorithm": {
                 "class_name": "PPO", "clip_param": self.clip_param, "gamma": self.gamma,
                 "lam": self.lam, "entropy_coef": self.entropy_coef,
@@ -76,17 +86,19 @@ class PPOConfig:
 
 @dataclass
 class TrainConfig:
-    iterations: int = 3000
+    iterations: int = 1500
     seed: int = 0
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    warm_start: bool = False  # behaviour-clone the baseline first (app/rl/imitation.py)
+    warm_start: bool = False  # behaviour-clone the reactive teacher first (imitation.py)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     critic_warmup: int = 0  # PPO iterations with the actor frozen (after a warm start)
+    max_minutes: float | None = None  # stop (cleanly: checkpoint, export) after this wall time
 
 
 class RslVecEnv(VecEnv):
-    """rsl_rl's VecEnv interface over :class:`VecPathEnv` (CPU tensors)."""
+    """rsl-rl's VecEnv interface over :class:`VecPathEnv` (CPU tensors). ``ended`` holds the
+    rows (EPISODE_FIELDS) of the episodes that ended on the last step."""
 
     def __init__(self, env: VecPathEnv, time_limit: float):
         self.env = env
@@ -96,29 +108,41 @@ class RslVecEnv(VecEnv):
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
         self.device = "cpu"
         self.cfg = {"num_envs": self.num_envs}
-        self._obs = torch.as_tensor(env.reset(), dtype=torch.float32)
-        self.stats = {"episodes": 0, "success": 0, "dropped": 0, "off_path": 0,
-                      "bad_distance": 0}
+        self._obs = self._tensors(*env.reset())
+        self.ended = np.zeros((0, len(EPISODE_FIELDS)))
+
+    def _tensors(self, actor: np.ndarray, critic: np.ndarray) -> TensorDict:
+        return TensorDict({"policy": torch.as_tensor(actor, dtype=torch.float32),
+                           "critic": torch.as_tensor(critic, dtype=torch.float32)},
+                          batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self._obs}, batch_size=[self.num_envs])
+        return self._obs
 
     def step(self, actions: torch.Tensor):
-        obs, rew, done, timeout, info = self.env.step(actions.detach().cpu().numpy())
-        self._obs = torch.as_tensor(obs, dtype=torch.float32)
+        actor, critic, rew, done, timeout, ended = self.env.step(
+            actions.detach().cpu().numpy())
+        self._obs = self._tensors(actor, critic)
+        self.ended = ended
         self.episode_length_buf += 1
         d = torch.as_tensor(done)
         self.episode_length_buf[d] = 0
-        ended = info[done]
-        self.stats["episodes"] += int(done.sum())
-        for j, key in enumerate(("success", "dropped", "off_path", "bad_distance")):
-            self.stats[key] += int(ended[:, j].sum())
         extras = {"time_outs": torch.as_tensor(timeout, dtype=torch.float32)}
-        if done.any():
-            extras["log"] = {f"Episode/{k}": float(ended[:, j].mean()) for j, k in
-                             enumerate(("success", "dropped", "off_path", "bad_distance"))}
-        return (self.get_observations(), torch.as_tensor(rew, dtype=torch.float32),
-                d.to(torch.long), extras)
+        return (self._obs, torch.as_tensor(rew, dtype=torch.float32), d.to(torch.long), extras)
+
+
+def episode_summary(rows: np.ndarray) -> dict:
+    """Means over the episodes that ended in one iteration: return, length, the share of
+    each cause, and each reward term per step."""
+    if not len(rows):
+        return {"episodes": 0}
+    col = {k: rows[:, j] for j, k in enumerate(EPISODE_FIELDS)}
+    steps = np.maximum(col["length"], 1)
+    out = {"episodes": len(rows), "mean_return": float(col["return"].mean()),
+           "mean_episode_length": float(col["length"].mean())}
+    out.update({f"rate_{c}": float(col[c].mean()) for c in CAUSES})
+    out.update({f"term_{t}": float((col[f"term_{t}"] / steps).mean()) for t in TERM_NAMES})
+    return out
 
 
 def seed_everything(seed: int) -> None:
@@ -137,8 +161,19 @@ def git_commit() -> str:
         return "unknown"
 
 
+def build_algorithm(venv: RslVecEnv, config: TrainConfig) -> PPO:
+    with _quiet():
+        return PPO.construct_algorithm(venv.get_observations(),
+                                       venv, config.ppo.runner_cfg(config.env.layout), "cpu")
+
+
+def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig) -> None:
+    torch.save({**alg.save(), "iter": it, "config": config_dict(config)}, file)
+
+
 def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
           progress: bool = True) -> dict:
+    from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     seed_everything(config.seed)
@@ -146,78 +181,106 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     log_dir.mkdir(parents=True, exist_ok=True)
     (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     env = VecPathEnv(config.env)
-    venv = RslVecEnv(env, config.env.time_limit)
-    runner = OnPolicyRunner(venv, config.ppo.runner_cfg(), str(log_dir), device="cpu")
-    if resume is not None:
-        runner.load(str(resume))
-    elif config.warm_start:
-        t0 = time.time()
-        obs, act = collect_demonstrations(config.env, config.imitation)
-        mse = fit_actor(runner.alg.actor, obs, act, config.imitation)
-        info = {"samples": len(obs), "mse": mse, "wall_s": time.time() - t0}
-        (log_dir / "imitation.json").write_text(json.dumps(info, indent=1))
-        print(f"warm start: {len(obs)} demonstrations, mse {mse:.5f}, "
-              f"{info['wall_s']:.0f} s", file=sys.stderr)
-        export(runner, log_dir / "warm_start")
-    curve: list[dict] = []
-    start = time.time()
-    bar = tqdm(total=config.iterations, desc="train", file=sys.stderr, disable=not progress)
-    log_file = open(log_dir / "train.log", "a")  # noqa: SIM115
-    original_log = runner.logger.log
-
-    def log(it, *args, **kwargs):
-        with contextlib.redirect_stdout(io.StringIO()) as buf:
-            original_log(it, *args, **kwargs)
-        log_file.write(buf.getvalue())
-        log_file.flush()
-        lg = runner.logger
-        mean_reward = float(np.mean(lg.rewbuffer)) if len(lg.rewbuffer) else float("nan")
-        mean_len = float(np.mean(lg.lenbuffer)) if len(lg.lenbuffer) else float("nan")
-        st = venv.stats
-        row = {"iteration": it, "env_steps": int(lg.tot_timesteps), "wall_s": time.time() - start,
-               "mean_reward": mean_reward, "mean_episode_length": mean_len,
-               "success_rate": st["success"] / max(st["episodes"], 1),
-               "drop_rate": st["dropped"] / max(st["episodes"], 1)}
-        curve.append(row)
-        for k in st:
-            st[k] = 0
-        with open(log_dir / "curve.jsonl", "a") as f:
-            f.write(json.dumps(row) + "\n")
-        bar.set_postfix(reward=f"{mean_reward:.1f}", len=f"{mean_len:.0f}",
-                        ok=f"{row['success_rate']:.2f}")
-        bar.update(1)
-
-    runner.logger.log = log
+    start_it, curve, start = 0, [], time.time()
     try:
-        warmup = min(config.critic_warmup, config.iterations) if resume is None else 0
-        if warmup:
-            # The critic starts from nothing: let it learn the warm-started policy's values
-            # before the policy gradient moves the actor.
-            actor_params = list(runner.alg.actor.parameters())
+        venv = RslVecEnv(env, config.env.time_limit)
+        alg = build_algorithm(venv, config)
+        if resume is not None:
+            loaded = torch.load(str(resume), weights_only=False, map_location="cpu")
+            alg.load(loaded, None, True)
+            start_it = int(loaded["iter"]) + 1
+        elif config.warm_start:
+            _warm_start(alg, config, log_dir)
+        writer = SummaryWriter(str(log_dir))
+        bar = tqdm(total=config.iterations, desc="train", file=sys.stderr,
+                   disable=not progress)
+        obs = venv.get_observations()
+        steps_done = start_it * config.ppo.num_steps_per_env * venv.num_envs
+        last_it = start_it - 1
+        warmup = config.critic_warmup if resume is None and config.warm_start else 0
+        actor_params = list(alg.actor.parameters())
+        for it in range(start_it, start_it + config.iterations):
+            frozen = it - start_it < warmup  # critic learns the warm start's values first
             for p in actor_params:
-                p.requires_grad_(False)
-            runner.learn(warmup)
-            for p in actor_params:
-                p.requires_grad_(True)
-            runner.alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
-            for group in runner.alg.optimizer.param_groups:
-                group["lr"] = config.ppo.learning_rate
-            runner.current_learning_iteration += 1
-        if config.iterations - warmup:
-            runner.learn(config.iterations - warmup)
-    finally:
+                p.requires_grad_(not frozen)
+            t0 = time.time()
+            ended = []
+            with torch.inference_mode():
+                for _ in range(config.ppo.num_steps_per_env):
+                    actions = alg.act(obs)
+                    obs, rewards, dones, extras = venv.step(actions)
+                    alg.process_env_step(obs, rewards, dones, extras)
+                    ended.append(venv.ended)
+                alg.compute_returns(obs)
+            t1 = time.time()
+            losses = alg.update()
+            if frozen:
+                alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
+            steps_done += config.ppo.num_steps_per_env * venv.num_envs
+            row = {"iteration": it, "env_steps": steps_done, "wall_s": time.time() - start,
+                   "collect_s": t1 - t0, "learn_s": time.time() - t1,
+                   "learning_rate": float(alg.learning_rate),
+                   "action_std": [round(float(v), 4) for v in
+                                  alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)],
+                   **{f"loss_{k}": float(v) for k, v in losses.items()},
+                   **episode_summary(np.concatenate(ended))}
+            curve.append(row)
+            with open(log_dir / "curve.jsonl", "a") as f:
+                f.write(json.dumps(row) + "\n")
+            for k, v in row.items():
+                if isinstance(v, float | int) and k != "iteration":
+                    writer.add_scalar(k, v, it)
+            for j, v in enumerate(row["action_std"]):
+                writer.add_scalar(f"action_std/{j}", v, it)
+            bar.set_postfix(ret=f"{row.get('mean_return', float('nan')):.1f}",
+                            ok=f"{row.get('rate_success', float('nan')):.2f}")
+            bar.update(1)
+            if (it + 1) % config.ppo.save_interval == 0:
+                save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config)
+                export(alg, log_dir / f"export_{it}", config.env.layout)
+            last_it = it
+            if config.max_minutes and time.time() - start > 60 * config.max_minutes:
+                break
         bar.close()
-        log_file.close()
+        writer.close()
+        final = log_dir / "final.pt"
+        save_checkpoint(alg, last_it, final, config)
+        export(alg, log_dir, config.env.layout)
+    finally:
         env.close()
     wall = time.time() - start
-    final = log_dir / "final.pt"
-    runner.save(str(final))
-    export(runner, log_dir)
-    summary = {"iterations": config.iterations, "env_steps": curve[-1]["env_steps"] if curve
-               else 0, "wall_s": wall, "env_steps_per_s": (curve[-1]["env_steps"] / wall)
-               if curve else 0.0, "checkpoint": str(final)}
+    done_its = last_it - start_it + 1
+    summary = {"iterations": done_its, "last_iteration": last_it,
+               "env_steps": steps_done, "wall_s": wall,
+               "env_steps_per_s": (done_its * config.ppo.num_steps_per_env
+                                   * config.env.num_envs) / wall,
+               "checkpoint": str(final)}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _warm_start(alg: PPO, config: TrainConfig, log_dir: Path) -> None:
+    t0 = time.time()
+    obs, act = collect_demonstrations(config.env, config.imitation)
+    mse = fit_actor(alg.actor, obs, act, config.imitation)
+    info = {"samples": len(obs), "mse": mse, "wall_s": time.time() - t0}
+    (log_dir / "imitation.json").write_text(json.dumps(info, indent=1))
+    print(f"warm start: {len(obs)} demonstrations, mse {mse:.5f}, {info['wall_s']:.0f} s",
+          file=sys.stderr)
+
+
+class _quiet:
+    """Silence rsl-rl's model printouts."""
+
+    def __enter__(self):
+        import contextlib
+        import io
+
+        self._cm = contextlib.redirect_stdout(io.StringIO())
+        return self._cm.__enter__()
+
+    def __exit__(self, *exc):
+        return self._cm.__exit__(*exc)
 
 
 def config_dict(config: TrainConfig) -> dict:
@@ -227,62 +290,84 @@ def config_dict(config: TrainConfig) -> dict:
     return d
 
 
-def export(runner: OnPolicyRunner, out_dir: Path) -> None:
-    """TorchScript (policy.pt: normaliser + MLP, deterministic) and ONNX (input ``obs``,
-    1 x 17 float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
+def export(alg: PPO, out_dir: Path, layout_name: str) -> None:
+    """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
+    ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
+    import contextlib
+    import io
+
     import onnx
 
-    runner.export_policy_to_jit(str(out_dir), "policy.pt")
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        runner.export_policy_to_onnx(str(out_dir), "policy.onnx")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy = alg.get_policy()
+    was_training = policy.training
+    policy.eval()
+    torch.jit.script(policy.as_jit().to("cpu")).save(str(out_dir / "policy.pt"))
+    onnx_model = policy.as_onnx().to("cpu").eval()
     onnx_path = out_dir / "policy.onnx"
+    n = layout(layout_name).dim
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        torch.onnx.export(onnx_model, (torch.zeros(1, n),), str(onnx_path),
+                          input_names=["obs"], output_names=["actions"], opset_version=18,
+                          dynamo=False)
     model = onnx.load(str(onnx_path))
     onnx.save_model(model, str(onnx_path), save_as_external_data=False)
     (out_dir / "policy.onnx.data").unlink(missing_ok=True)
     onnx.checker.check_model(str(onnx_path))
+    (out_dir / "layout.json").write_text(json.dumps(layout(layout_name).card(), indent=1))
+    if was_training:
+        policy.train()
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="python -m app train", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m app train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
     p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
     p.add_argument("--workers", type=int, default=EnvConfig.num_workers)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
+                   help="the actor's inputs: the paper node's 17, or 'preview' (26)")
+    p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
+    p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
+    p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
     p.add_argument("--resume", help="checkpoint (.pt) to continue from")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--warm-start", action="store_true",
-                   help="behaviour-clone the baseline before PPO (see app/rl/imitation.py)")
+                   help="behaviour-clone the reactive teacher before PPO (app/rl/imitation.py)")
     p.add_argument("--demo-steps", type=int, default=ImitationConfig.steps,
-                   help="control steps per worker of baseline demonstrations")
-    p.add_argument("--critic-warmup", type=int, default=20,
+                   help="control steps per worker of teacher demonstrations")
+    p.add_argument("--critic-warmup", type=int, default=30,
                    help="PPO iterations with the actor frozen after a warm start")
-    p.add_argument("--init-std", type=float, default=None,
-                   help="initial action std (default 0.25, 0.05 with --warm-start)")
     p.add_argument("--learning-rate", type=float, default=PPOConfig.learning_rate)
     p.add_argument("--schedule", choices=("adaptive", "fixed"), default=PPOConfig.schedule)
+    p.add_argument("--entropy", type=float, default=PPOConfig.entropy_coef)
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop after this much wall time (checkpoint and export as at the end)")
     args = p.parse_args(argv)
-    if args.iterations < 1 or args.num_envs < 1 or args.workers < 1:
-        raise ValueError("--iterations, --num-envs and --workers must be >= 1")
+    for flag in ("iterations", "num_envs", "workers", "save_interval"):
+        if getattr(args, flag) < 1:
+            p.error(f"--{flag.replace('_', '-')}: must be >= 1")
+    if args.seed < 0:
+        p.error("--seed: must be >= 0")
     resume = Path(args.resume) if args.resume else None
     if resume is not None and not resume.is_file():
-        raise ValueError(f"--resume: no checkpoint at {resume}")
+        p.error(f"--resume: no checkpoint at {resume}")
     log_dir = Path(args.log_dir or ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S"))
-    init_std = args.init_std or (0.05 if args.warm_start else PPOConfig.init_std)
-    config = TrainConfig(iterations=args.iterations, seed=args.seed,
-                         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers,
-                                       seed=args.seed),
-                         ppo=PPOConfig(init_std=init_std, learning_rate=args.learning_rate,
-                                       schedule=args.schedule,
-                                       save_interval=args.save_interval),
-                         warm_start=args.warm_start,
-                         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed,
-                                                   workers=args.workers,
-                                                   envs_per_worker=max(
-                                                       1, args.num_envs // args.workers)),
-                         critic_warmup=args.critic_warmup if args.warm_start else 0)
+    config = TrainConfig(
+        iterations=args.iterations, seed=args.seed,
+        env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
+                      layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
+                      action_noise=args.action_noise),
+        ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
+                      entropy_coef=args.entropy, save_interval=args.save_interval),
+        warm_start=args.warm_start,
+        imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
+                                  envs_per_worker=max(1, args.num_envs // args.workers)),
+        critic_warmup=args.critic_warmup if args.warm_start else 0,
+        max_minutes=args.max_minutes)
     summary = train(config, log_dir, resume, progress=not args.no_progress)
     print(json.dumps(summary))
     return 0
-

@@ -39,7 +39,7 @@ from app.ros.env import (
 )
 from app.ros.safety import WATCHDOG_TIMEOUT, TwistLimits, Watchdog
 from app.session import topics as T
-from app.task import ACTION_LIMITS, PathTask, TaskConfig
+from app.task import ACTION_LIMITS, PathTask, TaskConfig, sanitize_action
 
 RATE_HZ = 50.0
 STOP_REPEATS = 5
@@ -302,10 +302,10 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
                 log(f"live: task ended ({why}); robots stopped")
                 status = 0 if result.success[0] else 3
                 break
-            raw = ctrl.act(ControlInput(t, poses, result.obs[0], path))
-            action = np.clip(np.nan_to_num(np.asarray(raw, float).reshape(5)),
-                             -ACTION_LIMITS, ACTION_LIMITS)
-            bvx, bvy, bw = geometry.follower_body_twist_scalar(poses[0], poses[1], action[2:])
+            raw = ctrl.act(ControlInput(t, poses, result.obs[0], path, result.extra[0]))
+            action = sanitize_action(np.asarray(raw, float).reshape(5))
+            bvx, bw, bvy = geometry.follower_command(ctrl.follower_conversion, poses[0],
+                                                     poses[1], action[2:])
             e, f = out.send((action[0], action[1]), (bvx, bw))
             pub_action.publish(make_array(node.ros, T.ACTION_FIELDS, action))
             r = result

@@ -265,9 +265,16 @@ class World:
         return self.state()
 
     # ----------------------------------------------------------------------- stepping
-    def step(self, command=None, *, ego_twist=None, follower_twist=None) -> StepInfo:
+    def step(self, command=None, *, ego_twist=None, follower_twist=None,
+             follower_conversion: str = "adjoint") -> StepInfo:
         """One control period. ``command`` is the policy's 5-vector (v_e, w_e, v_fx, v_fy,
-        w_f), clamped to the paper's limits; or give two body twists (v, w) directly."""
+        w_f), clamped to the paper's limits; or give two body twists (v, w) directly.
+        ``follower_conversion`` turns the command's follower part into its body twist: the
+        SE(2) adjoint, or the paper node's formula (:func:`geometry.follower_command`)."""
+        if follower_conversion not in geometry.FOLLOWER_CONVERSIONS:
+            raise ValueError(f"follower_conversion: expected one of "
+                             f"{', '.join(geometry.FOLLOWER_CONVERSIONS)}, "
+                             f"got {follower_conversion!r}")
         if command is not None:
             if ego_twist is not None or follower_twist is not None:
                 raise ValueError("command: give a 5-vector or body twists, not both")
@@ -275,10 +282,10 @@ class World:
             cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
             q = self.data.qpos
             e, f = self._base_qadr.tolist()
-            bvx, bvy, bw = geometry.follower_body_twist_scalar(
-                (q[e], q[e + 1], q[e + 3]), (q[f], q[f + 1], q[f + 3]), cmd[2:])
+            bvx, bw, lateral = geometry.follower_command(
+                follower_conversion, (q[e], q[e + 1], q[e + 3]),
+                (q[f], q[f + 1], q[f + 3]), cmd[2:])
             v, w = (cmd[0], bvx), (cmd[1], bw)
-            lateral = bvy
         else:
             ev = self._twist_arg(ego_twist, "ego_twist")
             fv = self._twist_arg(follower_twist, "follower_twist")

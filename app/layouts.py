@@ -1,0 +1,91 @@
+"""Observation layouts: which numbers a policy reads, and how its command is converted.
+
+``paper`` is the paper's real-robot node: its 17 inputs (``StepResult.obs``) and its formula
+for the follower's forward speed, so a policy trained on it drops into that node unchanged.
+``preview`` is our own: the same 17 plus the signed cross-track error and four points of the
+path ahead (``StepResult.extra``), with the follower converted through the SE(2) adjoint.
+The critic of either gets ``critic`` inputs: the preview inputs, noiseless, and the
+geometric errors (asymmetric actor-critic: training only, never exported).
+
+Each layout carries a fixed input normalisation, ``(x - offset) / scale``, chosen from the
+physics (the formation's geometry, the limits, the centimetre scale of the errors) and
+exported inside the policy. A running normaliser (rsl-rl's) was the cause of the collapse of
+PPO fine-tuning here: as tracking improved, the error inputs' running std shrank, the
+normalised inputs grew, the policy's effective gains rose and it destabilised (policy card).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.task import EXTRA_NAMES, OBS_NAMES, PREVIEW_AHEAD
+
+SPACING = 0.55  # m, the formation's ego-follower distance
+
+
+def _paper_norm() -> tuple[list[float], list[float]]:
+    h = SPACING / 2
+    offset = [SPACING, 0, 0, 0, 0, 0, 0, 0, 0, 0, -h, 0, -h, 0, 0, -SPACING, 0]
+    scale = [0.1, 0.1, 0.05, 0.25, 0.5, 0.2, 0.2, 0.5, 0.1, 0.1, 0.05, 0.05, 0.05, 0.05,
+             0.1, 0.05, 0.05]
+    return offset, scale
+
+
+def _extra_norm() -> tuple[list[float], list[float]]:
+    offset, scale = [0.0], [0.05]
+    for d in PREVIEW_AHEAD:
+        offset += [d, 0.0]
+        scale += [0.25 * d, 0.25 * d]
+    return offset, scale
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    name: str
+    inputs: tuple[str, ...]
+    follower_conversion: str  # geometry.follower_command
+    offset: tuple[float, ...]
+    scale: tuple[float, ...]
+
+    @property
+    def dim(self) -> int:
+        return len(self.inputs)
+
+    def assemble(self, obs: np.ndarray, extra: np.ndarray, geo=None) -> np.ndarray:
+        """The layout's input vector(s) from ``obs`` (..., 17), ``extra`` (..., 9) and, for
+        the critic, the geometric errors ``geo`` (..., 2)."""
+        if self.name == "paper":
+            return np.asarray(obs)
+        parts = [obs, extra] if self.name == "preview" else [obs, extra, geo]
+        return np.concatenate(parts, axis=-1)
+
+    def card(self) -> dict:
+        return {"name": self.name, "inputs": list(self.inputs),
+                "follower_conversion": self.follower_conversion,
+                "normalisation": {"offset": list(self.offset), "scale": list(self.scale),
+                                  "formula": "(x - offset) / scale, inside the exported model"}}
+
+
+_po, _ps = _paper_norm()
+_eo, _es = _extra_norm()
+LAYOUTS = {
+    "paper": ObsLayout("paper", OBS_NAMES, "paper_node", tuple(_po), tuple(_ps)),
+    "preview": ObsLayout("preview", OBS_NAMES + EXTRA_NAMES, "adjoint", tuple(_po + _eo),
+                         tuple(_ps + _es)),
+}
+CRITIC = ObsLayout("critic", OBS_NAMES + EXTRA_NAMES + ("geo_cte", "geo_he"), "adjoint",
+                   tuple(_po + _eo + [0.0, 0.0]), tuple(_ps + _es + [0.05, 0.1]))
+
+
+def layout(name: str) -> ObsLayout:
+    try:
+        return LAYOUTS[name]
+    except KeyError:
+        raise ValueError(f"layout: expected one of {', '.join(LAYOUTS)}, got {name!r}") from None
+
+
+def layout_for_inputs(n: int) -> ObsLayout | None:
+    """The layout whose input count is ``n`` (for policy files without a card)."""
+    return next((lay for lay in LAYOUTS.values() if lay.dim == n), None)

@@ -1,0 +1,49 @@
+"""The actor and critic: rsl-rl's MLPModel with a fixed input normalisation.
+
+rsl-rl's own normaliser keeps running statistics that never stop moving; here the inputs
+are scaled by the layout's fixed ``(x - offset) / scale`` (app/layouts.py), which is exported
+with the network, so the ONNX takes the paper node's raw inputs. The per-action initial
+std and the initial output (both robots driving forward: the follower's "relative" twist is
+its own twist in the ego frame, so zero would stand it still) are set through the model's
+own parameters, with the policy head's weights scaled by 0.01 so the first actions are that
+bias plus exploration noise, not a random network's output.
+"""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.models import MLPModel
+from torch import nn
+
+
+class FixedScaling(nn.Module):
+    """``(x - offset) / scale`` with constant buffers (saved, exported, never updated)."""
+
+    def __init__(self, offset, scale) -> None:
+        super().__init__()
+        self.register_buffer("offset", torch.as_tensor(offset, dtype=torch.float32))
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.offset) / self.scale
+
+
+class ScaledMLPModel(MLPModel):
+    def __init__(self, obs, obs_groups, obs_set, output_dim, *, input_offset, input_scale,
+                 init_std_per_output=None, output_bias=None, **kwargs) -> None:
+        kwargs["obs_normalization"] = False
+        super().__init__(obs, obs_groups, obs_set, output_dim, **kwargs)
+        if len(input_offset) != self.obs_dim or len(input_scale) != self.obs_dim:
+            raise ValueError(f"{obs_set}: normalisation has {len(input_offset)} entries for "
+                             f"{self.obs_dim} inputs")
+        self.obs_normalizer = FixedScaling(input_offset, input_scale)
+        with torch.no_grad():
+            last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
+            if output_bias is not None:  # a policy head that starts near the bias
+                last.weight.mul_(0.01)
+                last.bias[: len(output_bias)] = torch.as_tensor(output_bias)
+            if init_std_per_output is not None and self.distribution is not None:
+                self.distribution.std_param.copy_(torch.as_tensor(init_std_per_output))
+
+    def update_normalization(self, obs) -> None:
+        """Fixed normalisation: nothing to learn."""

@@ -1,0 +1,66 @@
+"""Generated paths that look like what users draw: straight runs, gentle and tight turns down
+to the drawing tool's minimum radius (0.8 m), S-bends, 180-degree turns and lane changes,
+at 0.005 m and 0.1 m spacing, in any direction.
+
+Training and validation draw from disjoint seed streams (``TRAIN`` and ``VALIDATION``), and
+neither is a ``table`` path or a file in ``paths/``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app import paths as P
+
+MIN_RADIUS = 0.8  # m, the drawing tool's smoothing radius
+TRAIN, VALIDATION = 0, 1  # seed streams
+
+
+def _radius(rng: np.random.Generator, low: float, high: float) -> float:
+    return float(math.exp(rng.uniform(math.log(low), math.log(high))))
+
+
+def random_pieces(rng: np.random.Generator, length: float) -> list[tuple[float, float]]:
+    """(length, curvature) pieces: a lead-in straight, then random manoeuvres."""
+    pieces = [(float(rng.uniform(1.0, 1.5)), 0.0)]
+    total = pieces[0][0]
+    while total < length:
+        kind = rng.choice(["straight", "turn", "s_bend", "u_turn", "lane_change"],
+                          p=[0.2, 0.3, 0.2, 0.1, 0.2])
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        if kind == "straight":
+            new = [(float(rng.uniform(0.5, 3.0)), 0.0)]
+        elif kind == "turn":
+            r, a = _radius(rng, MIN_RADIUS, 6.0), float(rng.uniform(0.3, 2.0))
+            new = [(r * a, sign / r)]
+        elif kind == "u_turn":
+            r = _radius(rng, MIN_RADIUS, 2.5)
+            new = [(r * math.pi, sign / r)]
+        elif kind == "s_bend":
+            r, a = _radius(rng, MIN_RADIUS, 4.0), float(rng.uniform(0.4, 1.3))
+            new = [(r * a, sign / r), (r * a, -sign / r)]
+        else:
+            r, a = _radius(rng, 1.5, 6.0), float(rng.uniform(0.2, 0.6))
+            new = [(r * a, sign / r), (float(rng.uniform(0.0, 1.0)), 0.0), (r * a, -sign / r)]
+        pieces += new
+        total += sum(p[0] for p in new)
+    pieces.append((1.0, 0.0))  # a straight run-out past the goal region
+    return pieces
+
+
+def random_route(rng: np.random.Generator, length: float = 14.0,
+                 dense_fraction: float = 0.6) -> np.ndarray:
+    """One path of about ``length`` metres from the origin in a random direction."""
+    spacing = 0.005 if rng.random() < dense_fraction else 0.1
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    return P._arc_line(random_pieces(rng, length), spacing, start=(0.0, 0.0, yaw))
+
+
+def routes(count: int, seed: int, stream: int = TRAIN, length: float = 14.0
+           ) -> list[tuple[str, np.ndarray]]:
+    """``count`` named paths from a seed stream (training and validation never overlap)."""
+    rng = np.random.default_rng([stream, seed])
+    kind = "train" if stream == TRAIN else "val"
+    return [(f"{kind}_{seed}_{i}", random_route(rng, length)) for i in range(count)]
