@@ -1,29 +1,54 @@
-"""The trained PPO policy as a controller: a TorchScript file (observation normaliser and
-MLP, deterministic mean action), fed the 17-vector observation of :mod:`app.task`."""
+"""The trained PPO policy as a controller: a TorchScript file (fixed input scaling and MLP,
+deterministic mean action), fed the inputs of its observation layout (app/layouts.py).
+
+The layout comes from the policy's card: ``policy.json`` beside the file (key ``layout``),
+or ``layout.json`` (what ``train`` writes into a run folder); a file without either is
+matched to a layout by its input count. The layout also says how the follower's part of
+the command is converted (the paper node's formula, or the adjoint).
+"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from app.control.base import ControlInput, Controller
-from app.task import ACTION_LIMITS, OBS_DIM
+from app.layouts import ObsLayout, layout, layout_for_inputs
+from app.task import sanitize_action
 
 
 class PolicyError(ValueError):
     """A missing or unusable policy file (one line, names the file)."""
 
 
+def card_layout(policy_file: Path) -> ObsLayout | None:
+    """The layout named by the card beside ``policy_file``, if there is one."""
+    for name, key in (("policy.json", "layout"), ("layout.json", None)):
+        card = policy_file.parent / name
+        if not card.is_file():
+            continue
+        try:
+            data = json.loads(card.read_text())
+            entry = data[key] if key else data
+            return layout(entry["name"] if isinstance(entry, dict) else entry)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise PolicyError(f"{card}: not a usable policy card ({exc})") from None
+    return None
+
+
 class PolicyController(Controller):
     name = "policy"
 
-    def __init__(self, module, source: str):
+    def __init__(self, module, source: str, obs_layout: ObsLayout):
         import torch
 
         self._torch = torch
         self.module = module
         self.source = source
+        self.layout = obs_layout
+        self.follower_conversion = obs_layout.follower_conversion
         torch.set_num_threads(1)
 
     @classmethod
@@ -31,23 +56,53 @@ class PolicyController(Controller):
         path = Path(file)
         if not path.is_file():
             raise PolicyError(f"{path}: no policy file (train one with `python -m app train`)")
+        lay = card_layout(path)
         try:
             import torch
 
             module = torch.jit.load(str(path), map_location="cpu")
             module.eval()
-            with torch.inference_mode():
-                out = module(torch.zeros(1, OBS_DIM))
         except Exception as exc:  # torch raises many kinds on a bad file
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise PolicyError(f"{path}: not a usable TorchScript policy ({first[:120]})") from None
-        if tuple(out.shape) != (1, 5):
-            raise PolicyError(f"{path}: policy returns shape {tuple(out.shape)}, expected (1, 5)")
-        return cls(module, str(path))
+        if lay is None:
+            n = _input_count(module, torch)
+            lay = layout_for_inputs(n) if n else None
+            if lay is None:
+                raise PolicyError(f"{path}: no card and no known input count")
+        ctrl = cls(module, str(path), lay)
+        out = ctrl._forward(np.zeros(lay.dim))
+        if out.shape != (5,):
+            raise PolicyError(f"{path}: policy returns {out.size} values, expected 5")
+        return ctrl
+
+    def _forward(self, x: np.ndarray) -> np.ndarray:
+        torch = self._torch
+        try:
+            with torch.inference_mode():
+                out = self.module(torch.as_tensor(x, dtype=torch.float32).reshape(1, -1))
+        except Exception as exc:
+            raise PolicyError(f"{self.source}: the policy failed on a {self.layout.dim}-input "
+                              f"observation ({str(exc).strip()[:100]})") from None
+        if not isinstance(out, torch.Tensor):
+            raise PolicyError(f"{self.source}: the policy returns {type(out).__name__}, "
+                              f"expected a tensor of 5 values")
+        return out.numpy().reshape(-1).astype(float)
 
     def act(self, inp: ControlInput) -> np.ndarray:
-        torch = self._torch
-        with torch.inference_mode():
-            out = self.module(torch.as_tensor(inp.obs, dtype=torch.float32).reshape(1, OBS_DIM))
-        return np.clip(out.numpy().reshape(5).astype(float), -ACTION_LIMITS, ACTION_LIMITS)
+        extra = inp.extra if inp.extra is not None else np.zeros(9)
+        return sanitize_action(self._forward(self.layout.assemble(inp.obs, extra)))
 
+
+def _input_count(module, torch) -> int | None:
+    """The input size of a policy without a card: try each layout's."""
+    from app.layouts import LAYOUTS
+
+    for lay in LAYOUTS.values():
+        try:
+            with torch.inference_mode():
+                module(torch.zeros(1, lay.dim))
+            return lay.dim
+        except Exception:  # noqa: BLE001 - a shape mismatch, try the next size
+            continue
+    return None

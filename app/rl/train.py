@@ -177,7 +177,9 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     from tqdm import tqdm
 
     seed_everything(config.seed)
-    torch.set_num_threads(2)  # the workers are idle while PPO updates
+    # One thread: the update is small, and with more torch threads than free cores (the
+    # workers, a second run, tests) OpenMP's spin-waiting made updates 50x slower here.
+    torch.set_num_threads(1)
     log_dir.mkdir(parents=True, exist_ok=True)
     (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     env = VecPathEnv(config.env)

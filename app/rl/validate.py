@@ -1,0 +1,107 @@
+"""Validation on held-out generated paths: ``python -m app.rl.validate RUN_OR_POLICY ...``.
+
+The paths come from the validation seed stream of :mod:`app.rl.routes` (never trained on,
+never a ``table`` path) plus a 180-degree turn at the drawing tool's 0.8 m radius, each at
+both heights with S1 and S2, no noise; every episode runs through :class:`app.episode.Episode`
+exactly as ``eval`` does. Given a run folder, it validates every ``export_*`` checkpoint
+(and the final one) and names the best: no drops, every path completed, then the lowest
+mean of CTE RMSE / 0.025 + HE RMSE / 0.05 (the issue's bars).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from app import paths as P
+from app.rl.routes import VALIDATION, routes
+
+CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
+
+
+def u_turn(radius: float = 0.8, spacing: float = 0.005) -> np.ndarray:
+    return P._arc_line([(1.5, 0.0), (math.pi * radius, 1.0 / radius), (1.5, 0.0)], spacing)
+
+
+def validation_paths(count: int = 6) -> list[tuple[str, np.ndarray]]:
+    return [*routes(count, 0, VALIDATION, length=10.0), ("u_turn_0.8m", u_turn()),
+            ("u_turn_0.8m_sparse", u_turn(spacing=0.1))]
+
+
+def _run(job) -> dict:
+    policy, name, pts, payload, height = job
+    from app.control.policy import PolicyController
+    from app.evaluate import run_episode
+
+    path = P.Path(pts, name)
+    r = run_episode(path, PolicyController.load(policy), payload, height)
+    r.update(path=name, spacing=path.spacing)
+    return r
+
+
+def validate(policy: str, count: int = 6, workers: int = 2) -> dict:
+    jobs = [(policy, name, pts, pl, h) for name, pts in validation_paths(count)
+            for pl, h in CASES]
+    with mp.get_context("spawn").Pool(workers) as pool:
+        results = pool.map(_run, jobs)
+    dense = [r for r in results if r["spacing"] < 0.05]
+    sparse = [r for r in results if r["spacing"] >= 0.05]
+    turns = [r for r in results if r["path"].startswith("u_turn")]
+    summary = {
+        "policy": policy, "episodes": len(results),
+        "dropped": sum(r["dropped"] for r in results),
+        "completed": sum(r["completed"] for r in results),
+        "cte_rmse_dense": float(np.mean([r["cte_rmse"] for r in dense])) if dense else None,
+        "cte_rmse_sparse": float(np.mean([r["cte_rmse"] for r in sparse])) if sparse else None,
+        "he_rmse": float(np.mean([r["he_rmse"] for r in results])),
+        "cte_max_u_turn": float(max(r["cte_max"] for r in turns)),
+        "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
+    }
+    summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
+    summary["results"] = results
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m app.rl.validate", description=__doc__)
+    p.add_argument("targets", nargs="+", help="policy files (.pt) or training run folders")
+    p.add_argument("--count", type=int, default=6, help="generated validation paths")
+    p.add_argument("--every", type=int, default=1, help="validate every k-th export")
+    p.add_argument("--last", type=int, default=0, help="only the last N exports of a run")
+    p.add_argument("--out", help="JSON lines file to append the summaries to")
+    args = p.parse_args(argv)
+    files: list[FsPath] = []
+    for t in map(FsPath, args.targets):
+        if t.is_dir():
+            exports = sorted(t.glob("export_*/policy.pt"),
+                             key=lambda f: int(f.parent.name.split("_")[1]))[:: args.every]
+            if args.last:
+                exports = exports[-args.last:]
+            files += exports + ([t / "policy.pt"] if (t / "policy.pt").exists() else [])
+        else:
+            files.append(t)
+    best = None
+    for f in files:
+        s = validate(str(f), args.count)
+        ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
+        line = {k: v for k, v in s.items() if k != "results"}
+        print(json.dumps(line), flush=True)
+        if args.out:
+            with open(args.out, "a") as fh:
+                fh.write(json.dumps(s) + "\n")
+        key = (not ok, s["score"])
+        if best is None or key < best[0]:
+            best = (key, str(f))
+    if best:
+        print(f"best: {best[1]}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
