@@ -162,10 +162,13 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     penalties inert whenever the positive part is small, and exp(-7 e_c) is still 81% of
     its maximum at 3 cm: it rewards speed, not precision.
 
-    ``precise``: reward per metre carried along the path, steep at the centimetre scale:
-    4 v_along (0.2 + 0.8 exp(-|e_c| / 0.02) exp(-|e_h| / 0.1)) exp(-0.05 |a - a_prev|),
-    with the geometric errors (the true distance to the polyline, so 0.1 m-spaced paths
-    are not penalised for the metric's floor), minus 10 on any failure, not clipped.
+    ``precise``: reward per metre carried along the path, steep at the centimetre scale
+    and still shaped far from it: 4 v_along (0.2 + 0.8 T_c T_h) exp(-0.05 |a - a_prev|) with
+    T_c = 0.5 exp(-|e_c| / 0.02) + 0.3 exp(-|e_c| / 0.1) + 0.2 exp(-|e_c| / 0.3) and
+    T_h = 0.5 exp(-|e_h| / 0.05) + 0.5 exp(-|e_h| / 0.3), on the geometric errors (the true
+    distance to the polyline, so 0.1 m-spaced paths are not penalised for the paper metric's
+    floor), minus 10 on any failure, not clipped. (A single exp(-|e_c| / 0.02) left no
+    signal beyond 10 cm, and PPO did not learn to come back to the path.)
     """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
     bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)
@@ -177,7 +180,9 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
         before_clip = positive - penalty
         total = np.maximum(before_clip, 0.0)
     else:
-        track = np.exp(-np.abs(geo_cte) / 0.02) * np.exp(-np.abs(geo_he) / 0.1)
+        ec, eh = np.abs(geo_cte), np.abs(geo_he)
+        track = ((0.5 * np.exp(-ec / 0.02) + 0.3 * np.exp(-ec / 0.1) + 0.2 * np.exp(-ec / 0.3))
+                 * (0.5 * np.exp(-eh / 0.05) + 0.5 * np.exp(-eh / 0.3)))
         positive = 4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
         failed = np.maximum.reduce([bad_distance, dropped, off_path])
         penalty = 10.0 * failed

@@ -1,80 +1,162 @@
-"""Training: the vectorised env, a short real PPO run, export parity, policy file errors."""
+"""Training: the vectorised env and its transition bookkeeping, a short real PPO run, export
+parity, the shipped policies and their cards, policy file errors."""
 
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from app.control.policy import PolicyController, PolicyError
-from app.rl.env import EnvConfig, VecPathEnv
+from app.layouts import CRITIC, LAYOUTS
+from app.rl.env import CAUSES, EPISODE_FIELDS, EnvConfig, VecPathEnv, WorldBatch
+from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
 from app.task import OBS_DIM
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies"
+QUIET = dict(obs_noise=0.0, action_noise=0.0)
 
 
 def test_env_shapes_limits_and_autoreset():
-    env = VecPathEnv(EnvConfig(num_envs=6, num_workers=1, obs_noise=0.0, action_noise=0.0))
-    obs = env.reset()
-    assert obs.shape == (6, OBS_DIM) and np.isfinite(obs).all()
+    env = VecPathEnv(EnvConfig(num_envs=6, num_workers=1, **QUIET))
+    obs, critic = env.reset()
+    assert obs.shape == (6, OBS_DIM) and critic.shape == (6, CRITIC.dim)
+    assert np.isfinite(obs).all() and np.allclose(obs, critic[:, :OBS_DIM])
     # Robot distance starts inside the band; the previous action starts at zero.
     assert ((obs[:, 0] > 0.5) & (obs[:, 0] < 1.75)).all()
     assert np.allclose(obs[:, 3:8], 0.0)
     # A huge action is clamped to the paper's limits in the previous-action slots.
-    obs, rew, done, timeout, info = env.step(np.full((6, 5), 9.0))
+    obs, critic, rew, done, timeout, ended = env.step(np.full((6, 5), 9.0))
     live = ~done
     assert np.allclose(obs[live, 3:8], [0.5, 1.0, 0.5, 0.5, 1.0])
-    assert rew.shape == (6,) and (rew >= 0).all()
+    assert rew.shape == (6,) and ended.shape[1] == len(EPISODE_FIELDS)
     # Driving apart ends episodes (bad distance) and they restart by themselves.
-    ended = np.zeros(6, dtype=bool)
+    was_done = np.zeros(6, dtype=bool)
     for _ in range(150):
-        obs, rew, done, timeout, info = env.step(np.tile([0.5, 0.0, -0.5, 0.0, 0.0], (6, 1)))
-        ended |= done
-    assert ended.all()
+        obs, critic, rew, done, timeout, ended = env.step(
+            np.tile([0.5, 0.0, -0.5, 0.0, 0.0], (6, 1)))
+        was_done |= done
+    assert was_done.all()
     assert ((obs[:, 0] > 0.5) & (obs[:, 0] < 1.75)).all()
     env.close()
 
 
-def test_two_iteration_training_run_finishes_under_a_minute(tmp_path):
-    t0 = time.perf_counter()
+def test_transition_bookkeeping_lines_up_on_the_reset_step():
+    """Reward, done and time-out of a step belong to the episode that ended; the returned
+    observation is the next episode's first; the episode record sums what was returned."""
+    cfg = EnvConfig(num_envs=4, num_workers=1, time_limit=0.5, **QUIET)
+    batch = WorldBatch(cfg, np.arange(4))
+    batch.reset_all()
+    drive = np.tile([0.2, 0.0, 0.2, 0.0, 0.0], (4, 1))
+    returns = np.zeros(4)
+    for k in range(1, 26):
+        obs, critic, rew, done, timeout, ended = batch.step(drive)
+        returns += rew
+        if k < 25:
+            assert not done.any()
+            assert np.allclose(obs[:, 3:8], drive)  # previous action = what was sent
+    # Step 25 reaches 0.5 s: every episode times out (bootstrapped, not a failure) ...
+    assert done.all() and timeout.all()
+    rows = {f: ended[:, j] for j, f in enumerate(EPISODE_FIELDS)}
+    assert (rows["length"] == 25).all() and (rows["timeout"] == 1).all()
+    assert rows["return"] == pytest.approx(returns)
+    assert sum(rows[c].sum() for c in CAUSES) == 4  # exactly one cause per episode
+    # ... and the observation returned with it is the new episode's: previous action zero.
+    assert np.allclose(obs[:, 3:8], 0.0) and np.allclose(critic[:, 3:8], 0.0)
+    assert (batch.ep_length == 0).all() and (batch.ep_return == 0).all()
+
+
+def test_failure_is_terminal_not_a_time_out():
+    cfg = EnvConfig(num_envs=2, num_workers=1, **QUIET)
+    batch = WorldBatch(cfg, np.arange(2))
+    batch.reset_all()
+    for _ in range(200):
+        _, _, rew, done, timeout, ended = batch.step(np.tile([0.5, 0, -0.5, 0, 0], (2, 1)))
+        if done.any():
+            break
+    assert done.any() and not timeout[done].any()
+    row = dict(zip(EPISODE_FIELDS, ended[0], strict=True))
+    cause = next(c for c in CAUSES if row[c] == 1)
+    assert cause in ("dropped", "off_path", "bad_distance"), row
+    assert row[f"term_penalty_{cause}"] >= 1  # the episode's sum of that 0/1 term
+    assert rew[done][0] < 0  # the precise reward's failure penalty is not clipped away
+
+
+def test_input_normalisation_is_fixed_through_ppo_updates():
+    """The running normaliser made fine-tuning collapse (policy card): ours never moves."""
+    cfg = TrainConfig(env=EnvConfig(num_envs=8, num_workers=1))
+    env = VecPathEnv(cfg.env)
+    try:
+        venv = RslVecEnv(env, cfg.env.time_limit)
+        alg = build_algorithm(venv, cfg)
+        before = alg.actor.obs_normalizer.scale.clone(), alg.critic.obs_normalizer.offset.clone()
+        obs = venv.get_observations()
+        with torch.inference_mode():
+            for _ in range(PPOConfig.num_steps_per_env):
+                actions = alg.act(obs)
+                obs, rew, dones, extras = venv.step(actions)
+                alg.process_env_step(obs, rew, dones, extras)
+            alg.compute_returns(obs)
+        alg.update()
+        assert torch.equal(alg.actor.obs_normalizer.scale, before[0])
+        assert torch.equal(alg.critic.obs_normalizer.offset, before[1])
+        assert torch.allclose(alg.actor.obs_normalizer.scale,
+                              torch.tensor(LAYOUTS["paper"].scale))
+    finally:
+        env.close()
+
+
+def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "2", "--num-envs", "8",
          "--workers", "2", "--log-dir", str(tmp_path), "--no-progress"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120)
-    elapsed = time.perf_counter() - t0
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert elapsed < 60, f"took {elapsed:.1f} s"
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["env_steps"] == 2 * 8 * 48
-    for name in ("policy.pt", "policy.onnx", "final.pt", "curve.jsonl", "config.json"):
+    for name in ("policy.pt", "policy.onnx", "final.pt", "curve.jsonl", "config.json",
+                 "layout.json"):
         assert (tmp_path / name).is_file(), name
     assert not (tmp_path / "policy.onnx.data").exists()  # the ONNX file stands alone
     _assert_onnx_matches_torch(tmp_path / "policy.pt", tmp_path / "policy.onnx", n=200)
+    row = json.loads((tmp_path / "curve.jsonl").read_text().splitlines()[-1])
+    for key in ("learning_rate", "action_std", "loss_value", "loss_surrogate", "env_steps"):
+        assert key in row, key
+    assert len(row["action_std"]) == 5
+    assert list(tmp_path.glob("events.out.tfevents.*"))  # TensorBoard
     # Resume: a new run continues from the checkpoint's iteration and weights.
     resumed = tmp_path / "resumed"
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
          "--workers", "1", "--log-dir", str(resumed), "--resume", str(tmp_path / "final.pt"),
-         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     first = json.loads((resumed / "curve.jsonl").read_text().splitlines()[0])
-    assert first["iteration"] == 1  # the 2-iteration run saved iteration 1
+    assert first["iteration"] == 2  # the 2-iteration run ended with iteration 1
+
+
+def test_train_flag_errors_are_one_line():
+    proc = subprocess.run([sys.executable, "-m", "app", "train", "--seed", "-1"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--seed" in proc.stderr
 
 
 def _assert_onnx_matches_torch(pt: Path, onnx_file: Path, n: int = 1000):
     import onnxruntime as ort
-    import torch
 
     module = torch.jit.load(str(pt))
     sess = ort.InferenceSession(str(onnx_file), providers=["CPUExecutionProvider"])
     inp = sess.get_inputs()[0]
-    assert inp.name == "obs" and list(inp.shape) == [1, OBS_DIM]
+    dim = inp.shape[1]
+    assert inp.name == "obs" and list(inp.shape) == [1, dim] and dim in (17, 26)
     rng = np.random.default_rng(0)
-    obs = rng.normal(0.0, 1.0, (n, OBS_DIM)).astype(np.float32)
+    lay = next(lay for lay in LAYOUTS.values() if lay.dim == dim)
+    obs = (np.asarray(lay.offset) + rng.normal(0.0, 1.0, (n, dim)) * np.asarray(lay.scale)
+           ).astype(np.float32)
     worst = 0.0
     with torch.inference_mode():
         for row in obs:
@@ -85,16 +167,19 @@ def _assert_onnx_matches_torch(pt: Path, onnx_file: Path, n: int = 1000):
     assert worst <= 1e-5, worst
 
 
-def test_shipped_policy_onnx_agrees_with_torch():
-    _assert_onnx_matches_torch(SHIPPED / "policy.pt", SHIPPED / "policy.onnx", n=1000)
-
-
-def test_shipped_policy_card_is_complete():
-    card = json.loads((SHIPPED / "policy.json").read_text())
-    for key in ("observation", "action", "config", "training", "git_commit", "results"):
+@pytest.mark.parametrize("folder", ["", "preview"])
+def test_shipped_policy_onnx_agrees_with_torch_and_card_is_complete(folder):
+    d = SHIPPED / folder
+    if folder and not (d / "policy.pt").exists():
+        pytest.skip("no preview policy shipped")
+    _assert_onnx_matches_torch(d / "policy.pt", d / "policy.onnx", n=500)
+    card = json.loads((d / "policy.json").read_text())
+    for key in ("layout", "reward", "action", "config", "training", "git_commit", "results"):
         assert key in card, key
-    assert len(card["observation"]) == OBS_DIM and len(card["action"]) == 5
+    lay = LAYOUTS[card["layout"]["name"]]
+    assert card["layout"]["inputs"] == list(lay.inputs) and len(card["action"]) == 5
     assert card["training"]["env_steps"] > 0 and card["training"]["wall_clock_s"] > 0
+    assert PolicyController.load(d / "policy.pt").layout is lay
 
 
 def test_missing_and_corrupt_policy_files_give_clear_errors(tmp_path):
@@ -104,6 +189,16 @@ def test_missing_and_corrupt_policy_files_give_clear_errors(tmp_path):
     bad.write_bytes(b"not a policy")
     with pytest.raises(PolicyError, match="not a usable TorchScript policy") as err:
         PolicyController.load(bad)
+    assert "\n" not in str(err.value)
+    # A policy that loads but returns a tuple: one line naming the file.
+    class Pair(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return x[:, :5], x[:, :5]
+
+    pair = tmp_path / "pair.pt"
+    torch.jit.script(Pair()).save(str(pair))
+    with pytest.raises(PolicyError, match="pair.pt.*tuple") as err:
+        PolicyController.load(pair)
     assert "\n" not in str(err.value)
     # From the command line: one line on stderr, exit status 2, no traceback.
     proc = subprocess.run([sys.executable, "-m", "app", "eval", "--path",

@@ -16,7 +16,9 @@ from app.task import (
     PathTask,
     TaskConfig,
     observation,
-    reward,
+    perturb_action,
+    reward_terms,
+    sanitize_action,
 )
 
 
@@ -42,26 +44,58 @@ def test_observation_shape_and_order():
     c2, s2 = math.cos(0.02), math.sin(0.02)
     dx, dy = 0.4 - 0.7, 0.1 - 0.05
     assert obs[12:14] == pytest.approx([c2 * dx + s2 * dy, -s2 * dx + c2 * dy])  # fol in pay
-    assert obs[14] == pytest.approx(-0.05 - 0.1)  # ego-follower relative heading
+    assert obs[14] == pytest.approx(0.1 - (-0.05))  # yaw_e - yaw_f, as the paper's node
     dx, dy = 0.4 - 1.0, 0.1
     assert obs[15:17] == pytest.approx([c * dx + s * dy, -s * dx + c * dy])  # fol in ego
 
 
-def test_reward_matches_hand_computed_value():
+def _terms(kind, e_c, e_h, v, a, prev, d_r, dropped=False, off=False):
+    return reward_terms(kind, e_c=np.array([e_c]), e_h=np.array([e_h]),
+                        geo_cte=np.array([e_c]), geo_he=np.array([e_h]),
+                        v_forward=np.array([v]), v_along=np.array([v]), action=a,
+                        prev_action=prev, d_r=np.array([d_r]), dropped=np.array([dropped]),
+                        off_path=np.array([off]))
+
+
+def test_paper_reward_matches_hand_computed_value():
     a = np.array([[0.4, 0.1, 0.4, 0.0, 0.1]])
     prev = np.array([[0.3, 0.0, 0.4, 0.0, 0.1]])
-    r = reward(np.array([0.05]), np.array([0.2]), np.array([0.45]), a, prev, np.array([0.6]),
-               np.array([False]), np.array([False]))
+    t = _terms("paper", 0.05, 0.2, 0.45, a, prev, 0.6)
     expected = (4 * math.exp(-7 * 0.05) * math.exp(-3 * 0.2 / math.pi) * 0.45
                 * math.exp(-0.05 * math.hypot(0.1, 0.1)))
-    assert r[0] == pytest.approx(expected)
+    assert t["total"][0] == pytest.approx(expected)
     # Penalties: outside the robot-distance band, dropped, off path; clipped at zero.
-    r = reward(np.array([0.05]), np.array([0.2]), np.array([0.45]), a, prev, np.array([0.45]),
-               np.array([False]), np.array([False]))
-    assert r[0] == 0.0
-    r = reward(np.array([0.0]), np.array([0.0]), np.array([5.0]), a, a, np.array([0.6]),
-               np.array([False]), np.array([True]))  # 4 * 5 - 10 = 10
-    assert r[0] == pytest.approx(10.0)
+    t = _terms("paper", 0.05, 0.2, 0.45, a, prev, 0.45)
+    assert t["total"][0] == 0.0 and t["before_clip"][0] < 0 and t["penalty_bad_distance"][0]
+    t = _terms("paper", 0.0, 0.0, 5.0, a, a, 0.6, off=True)  # 4 * 5 - 10 = 10
+    assert t["total"][0] == pytest.approx(10.0)
+
+
+def test_precise_reward_is_steep_at_the_centimetre_scale_and_keeps_penalties():
+    a = np.zeros((1, 5))
+    def total(kind, e_c):
+        return _terms(kind, e_c, 0.0, 0.4, a, a, 0.6)["total"][0]
+    # The paper's exp(-7 e_c) barely cares about 2 cm; ours loses about a third of it.
+    assert total("paper", 0.02) / total("paper", 0.0) > 0.85
+    assert total("precise", 0.02) / total("precise", 0.0) < 0.72
+    assert total("precise", 0.01) > total("precise", 0.02) > total("precise", 0.05)
+    # Failures cost, unclipped.
+    assert _terms("precise", 0.0, 0.0, 0.4, a, a, 0.6, dropped=True)["total"][0] < -5
+
+
+def test_one_action_pipeline_previous_action_is_what_was_sent():
+    raw = np.array([[9.0, -9.0, np.nan, 0.1, np.inf]])
+    sent = sanitize_action(raw)
+    assert sent.tolist() == [[0.5, -1.0, 0.0, 0.1, 0.0]]
+    applied = perturb_action(sent, 0.05, np.random.default_rng(0))
+    assert not np.allclose(applied, sent) and (np.abs(applied) <= [0.5, 1, 0.5, 0.5, 1]).all()
+    # An episode with action noise: the observation's previous action is the clean one.
+    path = P.Path(P.straight(5.0, 0.005))
+    ep = Episode(World(sim_config_for(path)), path, IdleController(),
+                 TaskConfig(action_noise=0.05))
+    step = ep.step(command=[0.3, 0.1, 0.3, 0.0, 0.1])
+    assert np.allclose(step.result.obs[0, 3:8], [0.3, 0.1, 0.3, 0.0, 0.1])
+    assert np.allclose(step.command, [0.3, 0.1, 0.3, 0.0, 0.1])
 
 
 def _task_for(points):
@@ -109,13 +143,22 @@ def test_closed_path_does_not_complete_at_the_start():
     assert r.nearest[0] < 10
 
 
-def test_signed_cross_track_error_in_the_observation():
+def test_cross_track_error_unsigned_in_obs_signed_in_extra_and_the_preview():
     task = _task_for(P.straight(5.0, 0.005))
     for side in (1, -1):
         poses = _poses((1.275, 0.1 * side, 0), (0.725, 0.1 * side, 0), (1.0, 0.1 * side, 0))
         r = task.reset(poses, np.array([0.55]))
         assert r.paper_cte[0] == pytest.approx(0.1)
-        assert r.obs[0, 2] == pytest.approx(0.1 * side)
+        assert r.obs[0, 2] == pytest.approx(0.1)  # the paper node's unsigned distance
+        assert r.extra[0, 0] == pytest.approx(0.1 * side)
+        # Path points 0.25 ... 1.5 m ahead, seen from the payload: ahead, on the other side.
+        ahead = r.extra[0, 1:].reshape(4, 2)
+        assert ahead[:, 0] == pytest.approx([0.25, 0.5, 1.0, 1.5], abs=0.006)
+        assert ahead[:, 1] == pytest.approx([-0.1 * side] * 4)
+    # Past the end the preview continues straight along the last tangent.
+    end = _poses((5.175, 0, 0), (4.625, 0, 0), (4.9, 0, 0))
+    r = task.reset(end, np.array([0.55]))
+    assert r.extra[0, 1:].reshape(4, 2)[:, 0] == pytest.approx([0.25, 0.5, 1.0, 1.5], abs=0.01)
 
 
 def test_episode_uses_the_task_and_reports_both_metrics():
