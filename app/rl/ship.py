@@ -1,8 +1,10 @@
-"""Ship a trained policy into ``policies/``: TorchScript, ONNX, the JSON card, the curve.
+"""Ship a trained policy: ``python -m app.rl.ship RUN --export export_N --out policies``.
 
-``python -m app.rl.ship RUN_DIR [--checkpoint model_N.pt]`` loads the checkpoint into the
-same runner the training used, exports it, runs ``table`` for the policy and writes the card
-(observation layout, action scales, config, samples and wall-clock, git commit, results).
+Copies the chosen export of a training run (TorchScript, ONNX, its layout) and checkpoint
+into the output folder, plots the run's curve, runs ``table`` for it and writes the card
+``policy.json``: the observation layout and its normalisation, the follower conversion, the
+reward, the training command and config, samples and wall-clock, how the checkpoint was
+chosen (held-out validation), the git commit and the results.
 """
 
 from __future__ import annotations
@@ -13,13 +15,21 @@ import shutil
 import sys
 from pathlib import Path
 
-from app.task import ACTION_LIMITS, ACTION_NAMES, OBS_NAMES
+from app.task import ACTION_LIMITS, ACTION_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
-POLICIES = ROOT / "policies"
+
+COLLAPSE_NOTE = (
+    "PPO fine-tuning used to collapse (return 1195 -> 170 at a fixed lr of 1e-5). Cause: "
+    "rsl-rl's running observation normaliser. As tracking improved, the running std of the "
+    "error inputs shrank, the normalised inputs grew, the policy's effective feedback gains "
+    "rose and it destabilised, dropping the payload; with the normaliser frozen the same "
+    "resumed run did not collapse (issue 10's measurement). Policies here use a fixed "
+    "normalisation (layout.normalisation), exported with the network, and a test checks that "
+    "PPO updates never change it.")
 
 
-def _curve(run: Path) -> list[dict]:
+def read_curve(run: Path) -> list[dict]:
     rows = []
     with open(run / "curve.jsonl") as f:
         for line in f:
@@ -38,13 +48,13 @@ def plot_curve(runs: dict[str, list[dict]], out: Path, shipped: tuple[str, int] 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    keys = (("mean_return", "mean episode return"), ("rate_success", "episodes reaching the goal"),
+            ("term_track", "tracking term per step"))
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-    for ax, key, label in zip(axes, ("mean_reward", "mean_episode_length", "success_rate"),
-                              ("mean episode return", "mean episode length (steps)",
-                               "ended episodes that reached the goal"), strict=True):
+    for ax, (key, label) in zip(axes, keys, strict=True):
         for name, rows in runs.items():
-            ax.plot([r["env_steps"] / 1e6 for r in rows], [r[key] for r in rows], lw=1,
-                    label=name)
+            pts = [(r["env_steps"] / 1e6, r[key]) for r in rows if key in r]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1, label=name)
             if shipped and shipped[0] == name:
                 hit = [r for r in rows if r["iteration"] == shipped[1]]
                 if hit:
@@ -53,113 +63,85 @@ def plot_curve(runs: dict[str, list[dict]], out: Path, shipped: tuple[str, int] 
         ax.set_title(label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("PPO on two CPU cores (dashed: the shipped checkpoint)", y=1.02)
+    fig.suptitle("PPO from scratch on two CPU cores (dashed: the shipped checkpoint)", y=1.02)
     fig.tight_layout()
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
-def export_checkpoint(run: Path, checkpoint: Path, out: Path) -> None:
-    """Rebuild the runner with a one-world env and export the checkpoint."""
-    from rsl_rl.runners import OnPolicyRunner
-
-    from app.rl.env import EnvConfig, VecPathEnv
-    from app.rl.train import PPOConfig, RslVecEnv, export
-
-    env = VecPathEnv(EnvConfig(num_envs=1, num_workers=1))
-    try:
-        runner = OnPolicyRunner(RslVecEnv(env, 60.0), PPOConfig().runner_cfg(), None, "cpu")
-        runner.load(str(checkpoint))
-        out.mkdir(parents=True, exist_ok=True)
-        export(runner, out)
-    finally:
-        env.close()
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
     p.add_argument("run", help="training run folder (runs/...)")
-    p.add_argument("--checkpoint", help="checkpoint in the run (default: final.pt or latest)")
+    p.add_argument("--export", required=True, help="export folder in the run (export_N)")
+    p.add_argument("--out", default=str(ROOT / "policies"), help="folder to ship into")
     p.add_argument("--skip-table", action="store_true")
-    p.add_argument("--compare", help="another run (e.g. PPO from scratch) to plot and cite")
-    p.add_argument("--selection", default="",
-                   help="how the checkpoint was chosen (goes into the card)")
+    p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
+    p.add_argument("--selection", default="", help="how the checkpoint was chosen")
+    p.add_argument("--command", default="", help="the training command (for the card)")
     args = p.parse_args(argv)
-    run = Path(args.run)
-    if args.checkpoint:
-        ckpt = run / args.checkpoint
-    elif (run / "final.pt").exists():
-        ckpt = run / "final.pt"
-    else:
-        ckpt = max(run.glob("model_*.pt"), key=lambda f: int(f.stem.split("_")[1]))
-    import torch
-
-    iteration = int(torch.load(str(ckpt), map_location="cpu", weights_only=False)["iter"])
-    all_rows = _curve(run)
-    rows = [r for r in all_rows if r["iteration"] <= iteration]
-    export_checkpoint(run, ckpt, POLICIES)
-    shutil.copy(ckpt, POLICIES / "checkpoint.pt")
-    curves = {f"{run.name} (shipped run)": all_rows}
-    compare = {}
-    if args.compare:
-        cmp_rows = _curve(Path(args.compare))
-        curves[f"{Path(args.compare).name} (from scratch)"] = cmp_rows
-        last_cmp = cmp_rows[-1]
-        compare = {"run": Path(args.compare).name, "iterations": last_cmp["iteration"] + 1,
-                   "env_steps": last_cmp["env_steps"], "wall_clock_s": round(
-                       last_cmp["wall_s"], 1), "final_mean_episode_length":
-                   last_cmp["mean_episode_length"], "final_success_rate":
-                   last_cmp["success_rate"]}
-    plot_curve(curves, POLICIES / "training_curve.png", (f"{run.name} (shipped run)", iteration))
-    imitation = json.loads((run / "imitation.json").read_text()) \
-        if (run / "imitation.json").exists() else None
-    config = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() \
-        else {}
+    run, out = Path(args.run), Path(args.out)
+    export = run / args.export
+    iteration = int(args.export.split("_")[1])
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("policy.pt", "policy.onnx"):
+        shutil.copy(export / name, out / name)
+    shutil.copy(run / f"model_{iteration}.pt", out / "checkpoint.pt")
+    lay = json.loads((export / "layout.json").read_text())
+    rows = read_curve(run)
+    upto = [r for r in rows if r["iteration"] <= iteration]
+    plot_curve({run.name: rows}, out / "training_curve.png", (run.name, iteration))
+    (out / "training_curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    config = json.loads((run / "config.json").read_text())
+    validation = None
+    if args.validation:
+        for line in Path(args.validation).read_text().splitlines():
+            v = json.loads(line)
+            if Path(v["policy"]).parent.name == args.export:
+                validation = {k: v[k] for k in v if k != "results"}
+                validation["per_episode"] = [
+                    {k: r[k] for k in ("path", "payload", "height", "cte_rmse", "he_rmse",
+                                       "cte_max", "completed", "dropped", "sim_time_s")}
+                    for r in v["results"]]
     results = {}
     if not args.skip_table:
         from app.evaluate import table_main
 
-        table_main(["--controller", "policy", "--policy", str(POLICIES / "policy.pt"),
-                    "--out", str(POLICIES / "table_policy.json"), "--no-progress"])
-        results = json.loads((POLICIES / "table_policy.json").read_text())["results"]
+        table_main(["--controller", "policy", "--policy", str(out / "policy.pt"),
+                    "--out", str(out / "table_policy.json"), "--no-progress"])
+        results = json.loads((out / "table_policy.json").read_text())["results"]
     from app.rl.train import git_commit
 
-    last = rows[-1] if rows else {}
-    warm_s = imitation["wall_s"] if imitation else 0.0
-    ppo_s = last.get("wall_s", 0.0)
+    last = upto[-1] if upto else {}
     card = {
-        "name": "diablo-pair PPO",
+        "name": f"diablo-pair PPO ({lay['name']} layout)",
         "files": {"torchscript": "policy.pt", "onnx": "policy.onnx",
                   "checkpoint": "checkpoint.pt", "curve": "training_curve.png"},
-        "observation": list(OBS_NAMES),
-        "observation_notes": "17 floats in the paper's ONNX-node order; cross_track_error is "
-                             "the paper's nearest-waypoint distance signed + when the payload "
-                             "is left of the path; angles wrapped to [-pi, pi]; SI units.",
+        "layout": lay,
+        "reward": config["env"]["reward"],
         "action": list(ACTION_NAMES),
         "action_limits": ACTION_LIMITS.tolist(),
-        "action_notes": "ego body twist (m/s, rad/s) and the follower twist relative to the "
-                        "ego in the ego frame; the follower's body twist is Ad(T_EF)^-1 of it "
-                        "(paper eq. 4); outputs are clamped to the limits by the caller.",
-        "onnx": {"input": "obs", "input_shape": [1, 17], "output": "actions",
+        "action_notes": "ego body twist (m/s, rad/s) and the follower's twist in the ego "
+                        "frame; its body twist comes from layout.follower_conversion "
+                        "(paper_node: the paper node's formula; adjoint: Ad(T_EF)^-1). The "
+                        "caller clips to action_limits.",
+        "onnx": {"input": "obs", "input_shape": [1, len(lay["inputs"])], "output": "actions",
                  "output_shape": [1, 5], "dtype": "float32"},
         "config": config,
-        "training": {"iteration": iteration, "env_steps": last.get("env_steps", 0)
-                     + (imitation["samples"] if imitation else 0),
-                     "ppo_env_steps": last.get("env_steps", 0),
-                     "demonstration_steps": imitation["samples"] if imitation else 0,
-                     "wall_clock_s": round(warm_s + ppo_s, 1),
-                     "warm_start_wall_s": round(warm_s, 1), "ppo_wall_s": round(ppo_s, 1),
-                     "ppo_env_steps_per_s": round(last.get("env_steps", 0)
-                                                  / max(ppo_s, 1e-9), 1),
-                     "warm_start": imitation, "selection": args.selection,
-                     "machine": "2 CPU cores, no GPU", "checkpoint": ckpt.name,
-                     "run_iterations": all_rows[-1]["iteration"] + 1 if all_rows else 0},
-        "from_scratch": compare,
+        "training": {"method": "PPO from scratch (rsl-rl-lib PPO), no behaviour cloning",
+                     "command": args.command, "iteration": iteration,
+                     "env_steps": last.get("env_steps", 0),
+                     "wall_clock_s": round(last.get("wall_s", 0.0), 1),
+                     "run_iterations": rows[-1]["iteration"] + 1 if rows else 0,
+                     "run_env_steps": rows[-1]["env_steps"] if rows else 0,
+                     "run_wall_clock_s": round(rows[-1]["wall_s"], 1) if rows else 0,
+                     "selection": args.selection, "machine": "2 CPU cores, no GPU"},
+        "collapse_cause": COLLAPSE_NOTE,
+        "validation": validation,
         "git_commit": git_commit(),
         "results": results,
     }
-    (POLICIES / "policy.json").write_text(json.dumps(card, indent=1))
-    print(f"shipped {ckpt} -> {POLICIES}", file=sys.stderr)
+    (out / "policy.json").write_text(json.dumps(card, indent=1))
+    print(f"shipped {export} -> {out}", file=sys.stderr)
     return 0
 
 

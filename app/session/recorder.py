@@ -34,7 +34,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from app.geometry import follower_body_twist_scalar
+from app.geometry import follower_command
 from app.session.format import (
     FORMAT,
     SAMPLE_FIELDS,
@@ -228,7 +228,8 @@ class Recorder:
         e, f = s.ego.tolist(), s.follower.tolist()
         if pre is None:
             pre = ((e[0], e[1], e[5]), (f[0], f[1], f[5]))
-        bvx, _, bw = follower_body_twist_scalar(pre[0], pre[1], cmd[2:5])
+        bvx, bw, _ = follower_command(episode.controller.follower_conversion, pre[0], pre[1],
+                                      cmd[2:5])
         self._pre = ((e[0], e[1], e[5]), (f[0], f[1], f[5]))
         r = step.result
         info = step.info
