@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import shutil
 import threading
-import time
 from pathlib import Path as FsPath
 from types import SimpleNamespace
 
@@ -29,18 +28,9 @@ from app.ui.runner import JOINTS, RunnerError, SimRunner
 from app.ui.server import App, main
 from app.ui.teleop import TeleopConfig, TeleopController
 from app.ui.wsclient import BackgroundClients
+from tests.support import FakeClock, advance_runner, caught_up, run_until, wait_for
 
 ROOT = FsPath(__file__).resolve().parents[1]
-
-
-def wait_for(cond, timeout: float = 10.0, what: str = "condition", poll: float = 0.02):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        value = cond()
-        if value:
-            return value
-        time.sleep(poll)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def ev(cid, value=None):
@@ -61,14 +51,36 @@ def runner(straight_path, tmp_path):
 
 
 @pytest.fixture()
-def app(tmp_path):
+def clocked_runner(straight_path, tmp_path):
+    """A runner paced by a clock that only the test moves (see tests/support.py)."""
+    clock = FakeClock()
+    r = SimRunner(straight_path, policy_file=str(tmp_path / "missing.pt"), clock=clock).start()
+    yield r, clock
+    r.stop()
+
+
+def _app(tmp_path, **kw) -> App:
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir()
     for name in ("straight_5m.csv", "lane_change.csv"):
         shutil.copy(ROOT / "paths" / name, paths_dir / name)
-    a = App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
-            policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
-            verbose=False, load_policy_async=False).start()
+    return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+               policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
+               verbose=False, load_policy_async=False, **kw).start()
+
+
+@pytest.fixture()
+def clocked_app(tmp_path):
+    """The app with its physics and teleop timeout on a clock that only the test moves."""
+    clock = FakeClock()
+    a = _app(tmp_path, clock=clock)
+    yield a, clock
+    a.stop()
+
+
+@pytest.fixture()
+def app(tmp_path):
+    a = _app(tmp_path)
     yield a
     a.stop()
 
@@ -83,24 +95,40 @@ def connect(app, n_before: int) -> tuple[BackgroundClients, int]:
 
 
 # ------------------------------------------------------------------------------- runner
-def test_runner_runs_in_real_time_and_obeys_run_controls(runner):
+def _idle_passes(runner, n: int = 2) -> None:
+    """Round trips through the physics thread's loop: after them, anything the runner was
+    going to do by the current clock time is done."""
+    for _ in range(n):
+        runner.call(lambda r: None)
+
+
+def test_runner_steps_by_its_clock_and_obeys_run_controls(clocked_runner):
+    runner, clock = clocked_runner
+    dt = 0.02
     assert runner.submit(lambda r: threading.current_thread().name).result(5) == "physics"
     runner.set_mode("baseline").result(5)
     runner.play().result(5)
-    t0 = time.perf_counter()
-    time.sleep(1.0)
+    # Period 0 is released at Play; then one period per 20 ms of clock time at 1x.
+    advance_runner(runner, clock, 1.01)
+    _idle_passes(runner)
     snap = runner.snapshot
-    wall = time.perf_counter() - t0
     assert snap.running and snap.mode == "baseline"
-    assert abs(snap.time - wall) < 0.3
+    assert snap.steps == 51 and snap.time == pytest.approx(51 * dt)
     assert snap.progress > 0.1
+    # Paused: the clock moves on, the simulation does not.
     runner.pause().result(5)
-    frozen = runner.snapshot.time
-    time.sleep(0.2)
-    assert runner.snapshot.time == frozen and not runner.snapshot.running
+    frozen = runner.snapshot
+    advance_runner(runner, clock, 1.0)
+    _idle_passes(runner)
+    assert runner.snapshot.time == frozen.time and not runner.snapshot.running
+    assert runner.snapshot.steps == frozen.steps
     runner.step_once().result(5)
-    assert runner.snapshot.time == pytest.approx(frozen + 0.02)
-    assert runner.snapshot.steps == snap.steps + (runner.snapshot.steps - snap.steps)
+    assert runner.snapshot.time == pytest.approx(frozen.time + dt)
+    assert runner.snapshot.steps == frozen.steps + 1
+    runner.play().result(5)
+    with pytest.raises(RunnerError, match="pause before stepping"):
+        runner.step_once().result(5)
+    runner.pause().result(5)
     # Speed is clamped to 0.25x-4x; a non-number is refused.
     runner.set_speed(100).result(5)
     assert runner.snapshot.speed == 4.0
@@ -108,21 +136,72 @@ def test_runner_runs_in_real_time_and_obeys_run_controls(runner):
     assert runner.snapshot.speed == 0.25
     with pytest.raises(RunnerError):
         runner.set_speed(float("nan"))
-    runner.set_speed(2.0).result(5)
+    for speed, seconds, periods in ((2.0, 0.505, 51), (0.25, 1.01, 13), (4.0, 0.2525, 51)):
+        runner.set_speed(speed).result(5)
+        before = runner.snapshot
+        runner.play().result(5)  # after a pause: paced from now, no burst of missed periods
+        advance_runner(runner, clock, seconds)
+        _idle_passes(runner)
+        runner.pause().result(5)
+        snap = runner.snapshot
+        assert snap.steps - before.steps == periods, speed
+        assert snap.time - before.time == pytest.approx(periods * dt), speed
+        # sim time per clock time is the speed (to within one period)
+        assert abs((snap.time - before.time) - speed * seconds) <= dt
+    # A stall (a debugger, a suspended laptop) resynchronises instead of bursting.
+    runner.set_speed(1.0).result(5)
     runner.play().result(5)
-    t0, s0 = time.perf_counter(), runner.snapshot.time
-    time.sleep(0.5)
-    rate = (runner.snapshot.time - s0) / (time.perf_counter() - t0)
-    assert 1.4 < rate < 2.3
+    advance_runner(runner, clock, 0.01)
+    before = runner.snapshot.steps
+    clock.advance(10.0)
+    wait_for(lambda: caught_up(runner), what="the runner to catch up after the stall")
+    _idle_passes(runner)
+    assert 1 <= runner.snapshot.steps - before <= 2
     runner.pause().result(5)
     runner.reset().result(5)
     snap = runner.snapshot
     assert snap.time == 0.0 and snap.metrics["samples"] == 0
     assert len(runner.history()) == 0
+    assert runner.stats_dict()["steps"] > 51
+
+
+def test_runner_counts_missed_deadlines_in_clock_time(clocked_runner):
+    """The deadline accounting the UI bench reports: a period finished after the release of
+    the next one counts as missed, and how late it was is kept."""
+    runner, clock = clocked_runner
+    cost = [0.0]
+    real_step = runner._step
+
+    def step_that_takes_clock_time() -> None:
+        real_step()
+        clock.advance(cost[0])
+
+    runner._step = step_that_takes_clock_time
+    runner.set_mode("baseline").result(5)
+    # Steps that take half a period, released on time: none missed.
+    cost[0] = 0.01
+    runner.reset_stats()
+    runner.play().result(5)
+    for _ in range(20):
+        wait_for(lambda: caught_up(runner), what="a step")
+        clock.t = runner.next_period_at + 0.001
+    wait_for(lambda: caught_up(runner), what="a step")
+    runner.pause().result(5)
     stats = runner.stats_dict()
-    assert stats["steps"] > 50
-    assert stats["missed_deadline_fraction"] < 0.2
-    assert 0.0 < stats["physics_cpu_share"] < 1.0
+    assert stats["steps"] == 21 and stats["missed"] == 0
+    assert stats["missed_deadline_fraction"] == 0.0 and stats["max_lateness_ms"] == 0.0
+    # Steps that take 35 ms at 20 ms periods: every one is late, by 15 ms more each time,
+    # until the runner is over 0.25 s behind and starts afresh (at most 255 ms late).
+    cost[0] = 0.035
+    runner.reset_stats()
+    runner.play().result(5)
+    wait_for(lambda: runner.stats.steps >= 60, what="60 slow steps")
+    runner.pause().result(5)
+    stats = runner.stats_dict()
+    assert stats["missed"] == stats["steps"] >= 60
+    assert stats["missed_deadline_fraction"] == 1.0
+    assert stats["max_lateness_ms"] == pytest.approx(255.0, abs=1e-6)
+    assert stats["wall_s"] == pytest.approx(clock.t - runner.stats._wall0)
 
 
 def test_snapshot_is_a_copy(runner):
@@ -202,21 +281,13 @@ def test_disturbances_reach_mujoco(runner):
 
 
 # ------------------------------------------------------------------------------- teleop
-class FakeClock:
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-
 def _inp(poses=None):
     poses = np.array([[0.275, 0, 0], [-0.275, 0, 0], [0, 0, 0]]) if poses is None else poses
     return SimpleNamespace(poses=poses, obs=np.zeros(17), time=0.0, path=None)
 
 
 def test_teleop_holds_for_the_timeout_then_stops_with_ramps():
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     t = TeleopController(TeleopConfig(max_v=0.4, max_w=0.8), clock=clock)
     t.drive(1.0, 0.0)
     cmds = []
@@ -553,29 +624,39 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
         c1.stop()
 
 
-def test_keyboard_and_pad_drive_manual_mode(app):
-    a = app.actions
+def test_keyboard_and_pad_drive_manual_mode(clocked_app):
+    """Key auto-repeats keep a drive on, one press drives for the 0.5 s timeout, then the
+    robots ramp to rest: all in the runner's clock time, which only this test moves."""
+    app, clock = clocked_app
+    runner, a = app.runner, app.actions
     c1, cid = connect(app, 0)
     try:
         panel = app.panels[cid]
         drive = panel._guard(lambda c, e: panel._drive(c, 1.0, 0.0))  # the W key's callback
         drive(SimpleNamespace(client_id=cid))
-        wait_for(lambda: app.runner.snapshot.mode == "manual" and app.runner.snapshot.running
-                 and app.runner.snapshot.teleop_stick == (1.0, 0.0), what="driving")
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:  # auto-repeat every 0.1 s keeps it going
+        wait_for(lambda: runner.snapshot.mode == "manual" and runner.snapshot.running
+                 and runner.snapshot.teleop_stick == (1.0, 0.0), what="driving")
+        for _ in range(10):  # 1 s of auto-repeat, every 0.1 s: the drive stays on
+            advance_runner(runner, clock, 0.1)
+            assert runner.snapshot.teleop_stick == (1.0, 0.0)
             drive(SimpleNamespace(client_id=cid))
-            time.sleep(0.1)
-        assert app.runner.snapshot.ego_twist[0] > 0.1
-        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=2.0,
-                 what="the drive to time out")
-        wait_for(lambda: abs(app.runner.snapshot.ego_twist[0]) < 1e-6, timeout=3.0,
-                 what="the robots to stop")
+            runner.call(lambda r: None)  # the (unawaited) drive has reached the runner
+        assert runner.snapshot.ego_twist[0] == pytest.approx(0.3)  # ramped to full stick
+        advance_runner(runner, clock, 0.45)  # no repeat for 0.45 s: still driving
+        assert runner.snapshot.teleop_stick == (1.0, 0.0)
+        advance_runner(runner, clock, 0.1)  # 0.55 s: the drive has timed out
+        assert runner.snapshot.teleop_stick == (0.0, 0.0)
+        took = run_until(runner, clock, lambda: abs(runner.snapshot.ego_twist[0]) < 1e-6,
+                         limit=1.0, what="the robots to stop")
+        assert took == pytest.approx(0.25, abs=0.06)  # the 1 m/s^2 ramp down from 0.3 m/s
         panel._guard(panel._on_pad)(ev(cid, "◀"))  # a pad press drives for one timeout
-        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 1.0))
+        wait_for(lambda: runner.snapshot.teleop_stick == (0.0, 1.0), what="the pad press")
+        advance_runner(runner, clock, 0.45)
+        assert runner.snapshot.teleop_stick == (0.0, 1.0)
+        assert runner.snapshot.ego_twist[1] > 0.1
         panel._guard(lambda c, e: a.stop(c))(ev(cid))  # STOP
-        assert app.runner.snapshot.teleop_stick == (0.0, 0.0)
-        assert app.runner.call(lambda r: not r.teleop.act(r.episode.control_input()).any())
+        assert runner.snapshot.teleop_stick == (0.0, 0.0)
+        assert runner.call(lambda r: not r.teleop.act(r.episode.control_input()).any())
     finally:
         c1.stop()
 
@@ -594,25 +675,36 @@ def test_serve_cli_errors_are_one_line(argv, words, capsys):
 
 
 def test_ui_bench_reports_its_numbers():
-    from app.ui.bench import ui_bench
+    """The bench runs and reports its figures; what they are on this machine is for `python
+    -m app bench --ui` to say, not for a test (they depend on the machine's load)."""
+    from app.ui.bench import TARGET_MISSED, TARGET_UPDATES, ui_bench
 
     r = ui_bench(clients=2, seconds=3.0, warmup=2.0)
-    for key in ("missed_deadline_fraction", "updates_per_s_per_client", "physics_cpu_share",
-                "targets"):
-        assert key in r
-    assert r["control_periods"] > 100
-    assert r["missed_deadline_fraction"] < 0.05
-    assert r["updates_per_s_per_client"]["min"] > 20
-    assert 0 < r["physics_cpu_share"] < 1
+    assert r["clients"] == 2 and r["controller"] == "baseline" and r["speed"] == 1.0
+    assert r["control_periods"] > 0
+    assert 0 <= r["missed_deadlines"] <= r["control_periods"]
+    assert r["missed_deadline_fraction"] == pytest.approx(
+        r["missed_deadlines"] / r["control_periods"], abs=1e-5)
+    assert r["max_lateness_ms"] >= 0.0
+    rates = r["updates_per_s_per_client"]
+    assert 0 < rates["min"] <= rates["mean"]  # every client received scene updates
+    assert r["scene_syncs_per_s"] > 0 and r["bytes_per_s_per_client"] > 0
+    assert 0.0 < r["physics_cpu_share"] <= 1.0
+    assert r["targets"] == {"missed_deadline_fraction": f"< {TARGET_MISSED}",
+                            "updates_per_s_per_client": f">= {TARGET_UPDATES:g}"}
+    assert r["ok"] == (r["missed_deadline_fraction"] < TARGET_MISSED
+                       and rates["min"] >= TARGET_UPDATES)
     assert not r["client_errors"] and not r["ui_errors"]
 
 
-def test_drag_handle_drives_payload_drag_pushes_camera_follows(app):
+def test_drag_handle_drives_payload_drag_pushes_camera_follows(clocked_app):
+    app, clock = clocked_app
+    runner = app.runner
     c1, cid = connect(app, 0)
     try:
         a = app.actions
         a.set_mode(cid, "manual")
-        e = app.runner.snapshot.bases[0]
+        e = runner.snapshot.bases[0]
         grab = (e[0], e[1], 0.75)
 
         def drag(phase, dx=0.0, dy=0.0, who=cid):
@@ -622,34 +714,34 @@ def test_drag_handle_drives_payload_drag_pushes_camera_follows(app):
         app.on_handle_drag(drag("start"))
         app.on_handle_drag(drag("update", dx=0.4))  # full stick forward (heading +x)
         forward = pytest.approx((1.0, 0.0), abs=1e-3)
-        wait_for(lambda: app.runner.snapshot.teleop_stick == forward, what="the drag")
-        time.sleep(0.8)  # longer than the 0.5 s timeout: a held drag keeps driving
-        assert app.runner.snapshot.teleop_stick == forward
-        assert app.runner.snapshot.running and app.runner.snapshot.ego_twist[0] > 0.1
+        wait_for(lambda: runner.snapshot.teleop_stick == forward, what="the drag")
+        wait_for(lambda: runner.snapshot.running, what="the drag to start the run")
+        advance_runner(runner, clock, 0.8)  # past the 0.5 s timeout: a held drag drives on
+        assert runner.snapshot.teleop_stick == forward
+        assert runner.snapshot.running and runner.snapshot.ego_twist[0] > 0.1
         app.on_handle_drag(drag("update", dy=-0.2))  # half right turn
-        wait_for(lambda: app.runner.snapshot.teleop_stick == pytest.approx((0.0, -0.5),
-                                                                          abs=1e-3))
+        wait_for(lambda: runner.snapshot.teleop_stick == pytest.approx((0.0, -0.5), abs=1e-3))
         app.on_handle_drag(drag("end"))
-        wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), what="release")
+        wait_for(lambda: runner.snapshot.teleop_stick == (0.0, 0.0), what="release")
 
-        # Another client's drag does nothing.
+        # Another client's drag does nothing (a round trip: anything it queued has run).
         app.on_handle_drag(drag("update", dx=0.4, who=cid + 100))
-        time.sleep(0.1)
-        assert app.runner.snapshot.teleop_stick == (0.0, 0.0)
+        runner.call(lambda r: None)
+        assert runner.snapshot.teleop_stick == (0.0, 0.0)
 
         # Pulling the payload sideways with the mouse spring.
-        p = app.runner.snapshot.payload_pos
+        p = runner.snapshot.payload_pos
         app.on_payload_drag(SimpleNamespace(client_id=cid, phase="start",
                                             start_position=tuple(p), end_position=tuple(p)))
         app.on_payload_drag(SimpleNamespace(client_id=cid, phase="update",
                                             start_position=tuple(p),
                                             end_position=(p[0], p[1] + 0.3, p[2])))
-        wait_for(lambda: app.runner.snapshot.push is not None, what="the spring")
-        wait_for(lambda: app.runner.snapshot.payload_pos[1] > p[1] + 0.01, timeout=5,
-                 what="the payload to move towards the mouse")
+        wait_for(lambda: runner.snapshot.push is not None, what="the spring")
+        run_until(runner, clock, lambda: runner.snapshot.payload_pos[1] > p[1] + 0.01,
+                  limit=2.0, what="the payload to move towards the mouse")
         app.on_payload_drag(SimpleNamespace(client_id=cid, phase="end", start_position=p,
                                             end_position=p))
-        wait_for(lambda: app.runner.snapshot.push is None)
+        wait_for(lambda: runner.snapshot.push is None)
 
         # Camera follow: the camera's target tracks the payload.
         panel = app.panels[cid]
@@ -657,9 +749,12 @@ def test_drag_handle_drives_payload_drag_pushes_camera_follows(app):
         panel._on_follow(ev(cid, True))
         a.set_mode(cid, "baseline")
         a.play(cid)
+        t0 = runner.snapshot.time
+        run_until(runner, clock, lambda: runner.snapshot.time > t0 + 0.5, limit=1.0,
+                  what="0.5 s of baseline driving")
         wait_for(lambda: abs(panel.client.camera.look_at[0]
-                             - app.runner.snapshot.payload_pos[0]) < 0.05
-                 and app.runner.snapshot.time > 0.5, what="the camera to follow")
+                             - runner.snapshot.payload_pos[0]) < 0.05,
+                 what="the camera to follow")
     finally:
         c1.stop()
 
@@ -738,13 +833,23 @@ def test_another_source_can_take_over_the_scene(app):
 
     app.runner.set_mode("baseline").result(5)
     app.runner.play().result(5)
+    passes = []  # the UI loop asks for the clients once on every pass
+    real_get_clients = app.server.get_clients
+    app.server.get_clients = lambda: passes.append(1) or real_get_clients()
+
+    def ui_passes(k: int, what: str) -> None:
+        n, t0 = len(passes), app.runner.snapshot.time
+        wait_for(lambda: len(passes) >= n + k and app.runner.snapshot.time > t0, what=what)
+
     app.pause_live_scene()
+    ui_passes(2, "a UI pass after the pause")  # one that began before it has finished
     frozen = replace(app.runner.snapshot, seq=10**9, mode="replay",
                      bases=app.runner.snapshot.bases + [[0, 3.0, 0, 0, 0], [0, 3.0, 0, 0, 0]])
     app.show_snapshot(frozen)
-    time.sleep(0.3)
     ego = app.server.scene.get_handle_by_name("/ego")
     assert ego.position[1] == pytest.approx(frozen.bases[0][1])
+    ui_passes(5, "UI passes while the live run goes on")
+    assert ego.position[1] == pytest.approx(frozen.bases[0][1])  # the live scene held off
     app.resume_live_scene()
     wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.bases[0][1]) < 0.05,
              what="the live scene to come back")

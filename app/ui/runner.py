@@ -6,8 +6,13 @@ periods, 0.25x-4x), never waits on the network, and executes every UI action as 
 from a thread-safe queue between two steps. After each step or command it publishes an
 immutable :class:`Snapshot` that the UI thread reads without locks.
 
-Deadline accounting: control period k is released at ``t0 + k * dt / speed`` and must be
-finished by the release of period k + 1; each period finished later counts as missed.
+Pacing and deadline accounting use the runner's ``clock`` (``time.perf_counter`` unless one
+is injected; the teleop's 0.5 s drive timeout reads the same clock): control period k is
+released at ``t0 + k * dt / speed`` of clock time and must be finished by the release of
+period k + 1; each period finished later counts as missed. More than 0.25 s behind (a
+stall), the runner starts afresh from now instead of catching up in a burst. A test can
+hand in a clock it advances itself (by at most 0.25 s at a time) and get exactly
+``floor(elapsed * speed / dt) + 1`` periods of a run, whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -178,7 +183,10 @@ class SimRunner:
 
     def __init__(self, path: Path, *, policy_file: str | None = None, payload: str = "S1",
                  height: float | str = "max", seed: int = 0, mode: str | None = None,
-                 load_policy_async: bool = False):
+                 load_policy_async: bool = False,
+                 clock: Callable[[], float] = time.perf_counter):
+        self.clock = clock
+        self._release: float | None = None  # the next period's release (clock time)
         self._q: queue.Queue = queue.Queue()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -200,7 +208,7 @@ class SimRunner:
         config = sim_config_for(path, payload, height, seed)
         self.world = World(config)
         self.task_config = TaskConfig(time_limit=1e9)
-        self.teleop = TeleopController(TeleopConfig(spacing=config.spacing))
+        self.teleop = TeleopController(TeleopConfig(spacing=config.spacing), clock=clock)
         self.controllers: dict[str, Controller] = {
             "baseline": BaselineController(path), "manual": self.teleop,
             "idle": IdleController()}
@@ -332,20 +340,18 @@ class SimRunner:
 
     # ---------------------------------------------------------------- the loop
     def _loop(self) -> None:
-        cpu0, wall0 = time.thread_time(), time.perf_counter()
+        cpu0, wall0 = time.thread_time(), self.clock()
         with self._stats_lock:
             self.stats = RunnerStats(_wall0=wall0, _cpu0=cpu0)
-        release = time.perf_counter()
-        was_running = False
         while not self._stop.is_set():
             if not self._running:
-                was_running = False
                 self._drain(0.05)
                 self._update_cpu()
                 continue
-            now = time.perf_counter()
-            if not was_running:
-                release, was_running = now, True
+            now = self.clock()
+            if self._release is None:  # just started: period 0 is released now
+                self._release = now
+            release = self._release
             if now < release:
                 self._drain(release - now)
                 continue
@@ -359,7 +365,7 @@ class SimRunner:
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
                 self._pause(f"Stopped: {type(exc).__name__}: {first[:160]}")
                 self._publish()
-            done = time.perf_counter()
+            done = self.clock()
             deadline = release + period
             with self._stats_lock:
                 self.stats.steps += 1
@@ -367,21 +373,27 @@ class SimRunner:
                 if late > 0:
                     self.stats.missed += 1
                     self.stats.max_lateness_s = max(self.stats.max_lateness_s, late)
-            release = deadline
-            if done - release > 0.25:  # far behind (a debugger, a stall): resynchronise
-                release = done
+            # far behind (a debugger, a stall): resynchronise rather than burst
+            self._release = done if done - deadline > 0.25 else deadline
             self._update_cpu()
+
+    @property
+    def next_period_at(self) -> float | None:
+        """The clock time at which the next control period is due; None while paused or
+        before the first period of a run. The runner has caught up with its clock when
+        this is later than ``clock()``."""
+        return self._release if self._running else None
 
     def _update_cpu(self) -> None:
         with self._stats_lock:
             self.stats.cpu_s = time.thread_time() - self.stats._cpu0
-            self.stats.wall_s = time.perf_counter() - self.stats._wall0
+            self.stats.wall_s = self.clock() - self.stats._wall0
 
     def reset_stats(self) -> None:
         """Start the deadline and CPU accounting afresh (the bench calls it)."""
         def do(r: SimRunner) -> None:
             with r._stats_lock:
-                r.stats = RunnerStats(_wall0=time.perf_counter(), _cpu0=time.thread_time())
+                r.stats = RunnerStats(_wall0=r.clock(), _cpu0=time.thread_time())
         self.call(do)
 
     def stats_dict(self) -> dict:
@@ -502,6 +514,8 @@ class SimRunner:
         def do(r: SimRunner) -> None:
             if r.world.state().dropped:
                 raise RunnerError("the payload has dropped: press Reset first")
+            if not r._running:
+                r._release = None  # pace from now: no burst after a pause
             r._running = True
             r._pause_reason = ""
         return self.submit(do)

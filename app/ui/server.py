@@ -14,6 +14,7 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path as FsPath
 
 import viser
@@ -44,9 +45,11 @@ class App:
     def __init__(self, path: Path, *, host: str = "127.0.0.1", port: int = 8080,
                  policy_file: str | None = DEFAULT_POLICY, paths_dir: str = "paths",
                  verbose: bool = True, load_policy_async: bool = True, seed: int = 0,
-                 sessions_dir: str | None = None):
+                 sessions_dir: str | None = None,
+                 clock: Callable[[], float] = time.perf_counter):
+        # ``clock`` paces the physics and the teleop timeout (tests pass one they advance).
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
-                                load_policy_async=load_policy_async)
+                                load_policy_async=load_policy_async, clock=clock)
         # Every run is recorded (any mode) into sessions_dir; None records nothing.
         self.sessions_dir = FsPath(sessions_dir) if sessions_dir else None
         self.recorder = None
