@@ -359,18 +359,33 @@ def test_figure_eight_crossing_follows_the_hint():
     assert abs(s_proj - path.length / 2) < 0.1
 
 
-def test_batch_of_64_on_a_dense_path_is_fast():
-    import time
-
+def test_batch_of_64_on_a_dense_path_searches_only_the_window(monkeypatch):
+    """What keeps per-step queries cheap on a dense path (the speed itself is for a bench):
+    a hinted batch looks at the waypoints within the window of its hint, not at all of
+    them, and finds the nearest of those."""
     path = paths.Path(paths.gradual_sine())
     rng = np.random.default_rng(4)
     hint = rng.integers(0, len(path), 64)
     xy = path.points[hint] + rng.normal(0.0, 0.05, (64, 2))
-    start = time.perf_counter()
-    for _ in range(200):
-        idx = path.nearest_index(xy, hint=hint, window=0.5)
-        path.geometric_errors(xy, 0.0, hint=idx, window=0.5)
-    assert (time.perf_counter() - start) / 200 < 0.01
+    examined = []
+    real = path._candidates
+
+    def counting(q, h, window, items):
+        for rows, idx, mask in real(q, h, window, items):
+            examined.append(int(mask.sum()) if mask is not None else len(rows) * idx.size)
+            yield rows, idx, mask
+
+    monkeypatch.setattr(path, "_candidates", counting)
+    idx = path.nearest_index(xy, hint=hint, window=0.5)
+    per_query = sum(examined) / 64
+    assert per_query <= 2 * 0.5 / path.spacing + 3, per_query
+    assert len(path) > 20 * per_query
+    in_window = np.abs(path.s[None, :] - path.s[hint][:, None]) <= 0.5 + 1e-9
+    d2 = np.where(in_window, ((xy[:, None, :] - path.points[None]) ** 2).sum(-1), np.inf)
+    np.testing.assert_array_equal(idx, d2.argmin(axis=1))
+    examined.clear()
+    path.geometric_errors(xy, 0.0, hint=idx, window=0.5)
+    assert 0 < sum(examined) / 64 <= 2 * 0.5 / path.spacing + 3
 
 
 def test_paper_errors_at_the_last_waypoint_use_the_last_segment():

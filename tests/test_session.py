@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -26,6 +25,7 @@ from app.session.recorder import Recorder, RecorderError
 from app.session.replay import Replay
 from app.sim.world import World
 from app.task import TaskConfig
+from tests.support import wait_for
 
 ROOT = FsPath(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
@@ -150,18 +150,34 @@ def test_time_continues_across_resets(tmp_path):
     assert reset.index == 30 and reset.data["config"]["payload"] == "S1"
 
 
-def test_on_step_costs_little_in_the_physics_thread(tmp_path):
+def test_on_step_leaves_encoding_and_writing_to_the_recorder_thread(tmp_path):
+    """What keeps recording cheap for the physics thread: on_step only queues a row; the
+    JSON encoding and the disk writes happen on the recorder's own thread."""
+    import threading
+
     ep = _episode()
     rec = Recorder(tmp_path / "cost.session.jsonl")
+    threads: dict[str, set[str]] = {"line": set(), "write": set()}
+    real_line, real_write = rec._line, rec._write
+
+    def line(item):
+        threads["line"].add(threading.current_thread().name)
+        return real_line(item)
+
+    def write(data):
+        threads["write"].add(threading.current_thread().name)
+        real_write(data)
+
+    rec._line, rec._write = line, write
     rec.attach(ep)
-    steps = [ep.step() for _ in range(200)]
+    for _ in range(200):
+        ep.step()
     ep.remove_listener(rec)
-    t0 = time.perf_counter()
-    for step in steps:
-        rec.on_step(ep, step)
-    per_step = (time.perf_counter() - t0) / len(steps)
     rec.close()
-    assert per_step < 200e-6, f"on_step took {per_step * 1e6:.0f} us"
+    here = threading.current_thread().name
+    assert threads["line"] and threads["write"], "the recorder encoded and wrote"
+    assert here not in threads["line"] | threads["write"], threads
+    assert len(load_session(tmp_path / "cost.session.jsonl")) == 200
 
 
 def test_memory_is_bounded_when_the_disk_stalls(tmp_path):
@@ -511,9 +527,8 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
         assert snap.ground_friction == pytest.approx(0.6) and len(snap.bumps) == 1
         n = len(shown)
         panel.play()
-        time.sleep(0.4)
+        wait_for(lambda: len(shown) > n and shown[-1].time > 1.5, what="replayed frames")
         panel.pause()
-        assert len(shown) > n and shown[-1].time > 1.5
         panel.close()
         assert panel.replay is None
     finally:
