@@ -1,7 +1,7 @@
 """The ROS 1 bridge's three loops, each at 50 Hz on a :class:`RosNode`.
 
 - :func:`run_replay`: a recorded session's commands to the robots (/cmd_vel,
-  /cmd_vel_follower), paced by the wall clock.
+  /cmd_vel_follower), paced by the clock.
 - :func:`run_live`: the paper's deployment loop: mocap poses -> PathTask observation ->
   a controller (policy, baseline, or anything with ``act``, e.g. the browser's teleop) ->
   the 5-vector -> body twists (the follower's through the SE(2) adjoint) -> the robots.
@@ -13,6 +13,10 @@ go to zero whenever a needed pose is older than the watchdog timeout (0.2 s) or 
 seen, and the loop resumes when poses return; on exit, Ctrl-C (KeyboardInterrupt), SIGTERM
 or any error, zero twists are sent several times before the node shuts down. In sim mode
 the watchdog is on the commands instead: a robot whose command is older than 0.2 s stops.
+
+Pacing and watchdog ages use the ``clock`` argument (:class:`~app.ros.safety.Clock`: the
+monotonic clock and ``time.sleep`` by default), so a test can run a loop on a clock it
+controls and check the 50 Hz and the 0.2 s in that clock's time.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from app.ros.env import (
     pose6_from_msg,
     wait_for_master,
 )
-from app.ros.safety import WATCHDOG_TIMEOUT, TwistLimits, Watchdog
+from app.ros.safety import MONOTONIC, WATCHDOG_TIMEOUT, Clock, TwistLimits, Watchdog
 from app.session import topics as T
 from app.task import ACTION_LIMITS, PathTask, TaskConfig
 
@@ -53,17 +57,18 @@ def log(msg: str) -> None:
 class Ticker:
     """Absolute-deadline pacing: the average rate is exact even when a tick runs late."""
 
-    def __init__(self, rate: float = RATE_HZ, speed: float = 1.0):
+    def __init__(self, rate: float = RATE_HZ, speed: float = 1.0, clock: Clock = MONOTONIC):
         self.period = 1.0 / (rate * speed)
-        self.next = time.monotonic()
+        self.clock = clock
+        self.next = clock.now()
 
     def wait(self) -> None:
         self.next += self.period
-        delay = self.next - time.monotonic()
+        delay = self.next - self.clock.now()
         if delay > 0:
-            time.sleep(delay)
+            self.clock.sleep(delay)
         elif delay < -0.1:  # far behind (a stall): start afresh rather than burst
-            self.next = time.monotonic()
+            self.next = self.clock.now()
 
 
 class RosNode:
@@ -120,9 +125,10 @@ class RosNode:
 class CommandOut:
     """The two command publishers, through the limits; remembers what it sent last."""
 
-    def __init__(self, node: RosNode, limits: TwistLimits):
+    def __init__(self, node: RosNode, limits: TwistLimits, clock: Clock = MONOTONIC):
         self.node = node
         self.limits = limits
+        self.clock = clock
         self.pub = {T.CMD_EGO: node.publisher(T.CMD_EGO, node.ros.Twist),
                     T.CMD_FOLLOWER: node.publisher(T.CMD_FOLLOWER, node.ros.Twist)}
         self.last = ((0.0, 0.0), (0.0, 0.0))
@@ -144,8 +150,8 @@ class CommandOut:
                 self.send((0.0, 0.0), (0.0, 0.0))
             except Exception:  # noqa: BLE001 - keep trying the others
                 pass
-            time.sleep(0.02)
-        time.sleep(0.1)
+            self.clock.sleep(0.02)
+        self.clock.sleep(0.1)
 
 
 def _sigterm_as_interrupt() -> None:
@@ -178,7 +184,8 @@ def run_replay(node: RosNode, session, *, limits: TwistLimits = DEFAULT_LIMITS,
                watchdog_timeout: float = WATCHDOG_TIMEOUT, use_watchdog: bool = True,
                speed: float = 1.0, start: float = 0.0, end: float | None = None,
                loop: bool = False, wait: float = 10.0,
-               should_stop: Callable[[], bool] = lambda: False) -> int:
+               should_stop: Callable[[], bool] = lambda: False,
+               clock: Clock = MONOTONIC) -> int:
     """Publish the recorded commanded twists at 50 Hz (``speed`` x the recorded rate of
     samples: at speed 2 every other sample). The timeline pauses while the watchdog has the
     robots stopped. Returns 0 when the recording has been played."""
@@ -186,9 +193,9 @@ def run_replay(node: RosNode, session, *, limits: TwistLimits = DEFAULT_LIMITS,
         raise ValueError(f"{session.file}: the session has no samples to replay")
     if not (math.isfinite(speed) and 0.05 <= speed <= 10.0):
         raise ValueError(f"--speed: must be within 0.05..10, got {speed!r}")
-    out = CommandOut(node, limits)
+    out = CommandOut(node, limits, clock)
     robots = [T.POSE_EGO, T.POSE_FOLLOWER]
-    dog = Watchdog(robots, watchdog_timeout)
+    dog = Watchdog(robots, watchdog_timeout, clock.now)
     if use_watchdog:
         node.subscribe_poses(robots, dog)
     t = session.t
@@ -202,10 +209,10 @@ def run_replay(node: RosNode, session, *, limits: TwistLimits = DEFAULT_LIMITS,
         if missing:
             log(f"nobody subscribes to {', '.join(missing)} yet; publishing anyway")
         if use_watchdog:
-            _wait_poses(dog, wait, should_stop)
+            _wait_poses(dog, wait, should_stop, clock)
         log(f"replaying {session.file.name}: samples {lo}..{hi - 1} "
             f"({(hi - lo) / (RATE_HZ * speed):.1f} s)")
-        ticker = Ticker(RATE_HZ)
+        ticker = Ticker(RATE_HZ, clock=clock)
         reporter = _StaleReporter(watchdog_timeout)
         pos = float(lo)
         while not should_stop():
@@ -225,15 +232,15 @@ def run_replay(node: RosNode, session, *, limits: TwistLimits = DEFAULT_LIMITS,
         out.stop()
 
 
-def _wait_poses(dog: Watchdog, wait: float, should_stop) -> None:
-    deadline = time.monotonic() + wait
+def _wait_poses(dog: Watchdog, wait: float, should_stop, clock: Clock = MONOTONIC) -> None:
+    deadline = clock.now() + wait
     while dog.stale():
         if should_stop():
             return
-        if time.monotonic() >= deadline:
+        if clock.now() >= deadline:
             raise RuntimeError(f"no mocap poses on {', '.join(dog.stale())} within {wait:.0f}"
                                f" s (use --no-watchdog to replay without mocap)")
-        time.sleep(0.02)
+        clock.sleep(0.02)
 
 
 # --------------------------------------------------------------------------------- live
@@ -244,7 +251,8 @@ def _planar(p6) -> list[float]:
 def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: Path, *,
              limits: TwistLimits = DEFAULT_LIMITS, watchdog_timeout: float = WATCHDOG_TIMEOUT,
              recorder=None, duration: float | None = None, wait: float = 10.0,
-             stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False) -> int:
+             stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False,
+             clock: Clock = MONOTONIC) -> int:
     """The deployment loop on real mocap poses. ``controller`` is a Controller, or a
     function returning the current one (the browser's mode switch). Ends (robots stopped)
     when the task ends (goal reached, payload off the path, robots too close or far,
@@ -252,8 +260,8 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
     Returns 0 at the goal or after ``duration``, 3 when the task failed."""
     get = controller if callable(controller) and not isinstance(controller, Controller) \
         else (lambda: controller)
-    out = CommandOut(node, limits)
-    dog = Watchdog(T.POSE_TOPICS, watchdog_timeout)
+    out = CommandOut(node, limits, clock)
+    dog = Watchdog(T.POSE_TOPICS, watchdog_timeout, clock.now)
     node.subscribe_poses(T.POSE_TOPICS, dog)
     pub_action = node.publisher(T.ACTION, node.ros.Float32MultiArray)
     pub_errors = node.publisher(T.ERRORS, node.ros.Float32MultiArray)
@@ -267,10 +275,10 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
                                                                limits.max_yaw]})
     status = 0
     try:
-        _wait_poses(dog, wait, should_stop)
+        _wait_poses(dog, wait, should_stop, clock)
         log(f"live: {ctrl.name} on {path.source}; Ctrl-C stops the robots")
         ctrl.reset()
-        ticker = Ticker(RATE_HZ)
+        ticker = Ticker(RATE_HZ, clock=clock)
         reporter = _StaleReporter(watchdog_timeout)
         result = None
         action = np.zeros(5)
@@ -332,14 +340,15 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
 def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = DEFAULT_LIMITS,
             cmd_timeout: float = WATCHDOG_TIMEOUT, recorder=None,
             duration: float | None = None, realtime: float = 1.0,
-            should_stop: Callable[[], bool] = lambda: False) -> int:
-    """The simulator as the robots: publish mocap poses (and errors) at 50 Hz of wall time
+            should_stop: Callable[[], bool] = lambda: False, clock: Clock = MONOTONIC) -> int:
+    """The simulator as the robots: publish mocap poses (and errors) at 50 Hz of clock time
     (``realtime`` x), step the world with the latest twists from /cmd_vel and
-    /cmd_vel_follower; a robot whose command is older than ``cmd_timeout`` gets zero."""
+    /cmd_vel_follower; a robot whose command is older than ``cmd_timeout`` of clock time
+    gets zero."""
     if not (math.isfinite(realtime) and 0.1 <= realtime <= 10.0):
         raise ValueError(f"--realtime: must be within 0.1..10, got {realtime!r}")
     ros = node.ros
-    dog = Watchdog([T.CMD_EGO, T.CMD_FOLLOWER], cmd_timeout)
+    dog = Watchdog([T.CMD_EGO, T.CMD_FOLLOWER], cmd_timeout, clock.now)
     node.subscribe_twists([T.CMD_EGO, T.CMD_FOLLOWER], dog)
     pubs = {k: node.publisher(k, ros.PoseStamped) for k in T.POSE_TOPICS}
     pub_errors = node.publisher(T.ERRORS, ros.Float32MultiArray)
@@ -365,10 +374,10 @@ def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = DEFAULT_L
     log(f"sim: publishing mocap poses, obeying {T.CMD_EGO} and {T.CMD_FOLLOWER} "
         f"(timeout {cmd_timeout}s); Ctrl-C quits")
     publish(s)
-    ticker = Ticker(RATE_HZ, realtime)
+    ticker = Ticker(RATE_HZ, realtime, clock)
     k = 0
     while not should_stop():
-        now = time.monotonic()
+        now = clock.now()
         e = limits.clamp(*node.twists.get(T.CMD_EGO, (0.0, 0.0))) \
             if dog.age(T.CMD_EGO, now) <= cmd_timeout else (0.0, 0.0)
         f = limits.clamp(*node.twists.get(T.CMD_FOLLOWER, (0.0, 0.0))) \

@@ -5,6 +5,8 @@
 - :class:`Watchdog` tracks when each named input (a mocap pose, a command topic) last
   arrived; :meth:`Watchdog.stale` lists those older than the timeout (0.2 s) or never seen.
   The loops publish zero commands while anything they need is stale.
+- :class:`Clock` is what the loops pace themselves and their watchdogs by: the monotonic
+  clock and ``time.sleep`` unless a test hands in a clock it controls.
 """
 
 from __future__ import annotations
@@ -12,11 +14,23 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from app.model import dimensions as D
 
 WATCHDOG_TIMEOUT = 0.2
+
+
+@dataclass(frozen=True)
+class Clock:
+    """``now()`` in seconds (monotonic) and ``sleep(seconds)``; both in the same time."""
+
+    now: Callable[[], float] = time.monotonic
+    sleep: Callable[[float], None] = time.sleep
+
+
+MONOTONIC = Clock()
 
 
 @dataclass(frozen=True)
@@ -48,7 +62,8 @@ class TwistLimits:
 class Watchdog:
     """When each input last arrived (monotonic clock); thread-safe enough for callbacks."""
 
-    def __init__(self, names, timeout: float = WATCHDOG_TIMEOUT, clock=time.monotonic):
+    def __init__(self, names, timeout: float = WATCHDOG_TIMEOUT,
+                 clock: Callable[[], float] = time.monotonic):
         if not (math.isfinite(timeout) and timeout > 0):
             raise ValueError(f"watchdog: timeout must be positive, got {timeout!r}")
         self.timeout = float(timeout)
