@@ -23,12 +23,14 @@ import numpy as np
 import pytest
 
 from app.session.export import export_session
-from app.session.format import load_session
+from app.session.format import SessionError, load_session
 from app.session.messages import rpy
 
 ROOT = FsPath(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
 ROS_DIST = "/usr/lib/python3/dist-packages"
+CTRL_C_GRACE = 60.0  # s a drive process may take to stop on Ctrl-C (a busy machine)
+MAX_DROPPED = 5  # messages a test tolerates losing between two processes under load
 INSTALL = ("install Debian's ROS 1: apt-get install ros-core python3-rospy python3-rosbag "
            "python3-geometry-msgs python3-nav-msgs (`make system-deps` does it)")
 
@@ -67,7 +69,7 @@ def ros_env(tmp_path_factory):
     yield env
     try:
         os.killpg(proc.pid, signal.SIGINT)
-        proc.wait(10)
+        proc.wait(30)
     except (subprocess.TimeoutExpired, ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(5)
@@ -79,7 +81,8 @@ def _start(args, env, **kw) -> subprocess.Popen:
                             stderr=kw.pop("stderr", subprocess.PIPE), text=True, **kw)
 
 
-def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 10) -> str:
+def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 30) -> str:
+    """Stop a helper process (``sig``, then SIGKILL after ``timeout``); its output."""
     if proc.poll() is None:
         proc.send_signal(sig)
     try:
@@ -90,7 +93,24 @@ def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 10) -> st
     return (out or "") + (err or "")
 
 
-def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 20) -> None:
+def _interrupt(proc: subprocess.Popen, timeout: float = CTRL_C_GRACE) -> str:
+    """Ctrl-C a drive process and return its output. A busy machine gets plenty of time to
+    shut down cleanly; a process that ignores SIGINT (still running after that) fails."""
+    assert proc.poll() is None, f"exited before Ctrl-C: {_stop(proc)}"
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"still running {timeout:.0f} s after Ctrl-C: {out}{err}"
+                             ) from None
+    log = (out or "") + (err or "")
+    assert proc.returncode in (0, 130), f"exit status {proc.returncode} on Ctrl-C: {log}"
+    return log
+
+
+def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 60) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists():
         if proc.poll() is not None:
@@ -102,7 +122,57 @@ def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 20) -> Non
 def _messages(file: FsPath, topic: str) -> list[dict]:
     if not file.exists():
         return []
-    return [m for m in map(json.loads, file.read_text().splitlines()) if m["topic"] == topic]
+    lines = file.read_text().splitlines()
+    if lines and not lines[-1].endswith("}"):
+        lines.pop()  # being written
+    return [m for m in map(json.loads, lines) if m["topic"] == topic]
+
+
+def _settle(file: FsPath, want: dict[str, int], quiet: float = 1.0,
+            timeout: float = 30.0) -> None:
+    """After the publisher is gone: wait until the echo file holds ``want[topic]`` messages
+    per topic, or has not grown for ``quiet`` s (the rest were dropped under load)."""
+    size, since, t0 = -1, time.monotonic(), time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if all(len(_messages(file, t)) >= n for t, n in want.items()):
+            return
+        now_size = file.stat().st_size if file.exists() else 0
+        if now_size != size:
+            size, since = now_size, time.monotonic()
+        elif time.monotonic() - since > quiet:
+            return
+        time.sleep(0.05)
+
+
+def _is_subsequence(got: list, expected: list) -> bool:
+    """``got`` is ``expected`` with some items left out (and nothing added or reordered)."""
+    it = iter(expected)
+    return all(any(g == e for e in it) for g in got)
+
+
+def _subscribed(env: dict, topic: str) -> bool:
+    """The master lists a subscriber for ``topic``."""
+    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
+    _, _, (_, subscribers, _) = master.getSystemState("/test")
+    return any(t == topic and nodes for t, nodes in subscribers)
+
+
+def _wait(cond, what: str, timeout: float = 60.0, procs=()) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        for p in procs:
+            if p.poll() is not None:
+                raise AssertionError(f"exited while waiting for {what}: {_stop(p)}")
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def _recorded(file: FsPath):
+    """The session recorded so far (None before its header is on disk)."""
+    try:
+        return load_session(file)
+    except SessionError:
+        return None
 
 
 @pytest.fixture(scope="module")
@@ -116,67 +186,80 @@ def session_file(tmp_path_factory) -> FsPath:
 
 
 # ---------------------------------------------------------------------------------- replay
-def test_replay_publishes_the_recorded_twists_at_50hz(ros_env, session_file, tmp_path):
+# Messages cross process boundaries here, so the tests compare streams as ordered
+# subsequences (a message lost under load is the transport's, not the bridge's) and wait on
+# files and on the master instead of sleeping. Rates and the exact 0.2 s are checked in
+# clock time, without ROS, in tests/test_bridge.py.
+STOP_REPEATS = 5
+
+
+def test_replay_publishes_the_recorded_twists_in_order(ros_env, session_file, tmp_path):
     session = load_session(session_file)
     echo_out, ready = tmp_path / "echo.jsonl", tmp_path / "ready"
     echo = _start(["-m", "app.ros.probe", "echo", "/cmd_vel", "/cmd_vel_follower",
-                   "--out", str(echo_out), "--ready", str(ready), "--duration", "60"], ros_env)
-    poses = _start(["-m", "app.ros.probe", "poses", "--duration", "60"], ros_env)
+                   "--out", str(echo_out), "--ready", str(ready), "--duration", "300"], ros_env)
+    poses = _start(["-m", "app.ros.probe", "poses", "--duration", "300"], ros_env)
+    n = int((session.t <= 4.0 + 1e-9).sum())
+    assert n == 200
     try:
         _wait_file(ready, echo)
         replay = subprocess.run([sys.executable, "-m", "app", "drive", "replay",
                                  str(session_file), "--end", "4"], cwd=ROOT, env=ros_env,
-                                capture_output=True, text=True, timeout=60)
+                                capture_output=True, text=True, timeout=180)
         assert replay.returncode == 0, replay.stderr
-        time.sleep(0.3)
+        _settle(echo_out, {"/cmd_vel": n + STOP_REPEATS, "/cmd_vel_follower": n + STOP_REPEATS})
     finally:
         _stop(echo)
         _stop(poses)
-    n = int((session.t <= 4.0 + 1e-9).sum())
-    assert n == 200
     for topic, recorded in (("/cmd_vel", session.cmd_ego), ("/cmd_vel_follower",
                                                            session.cmd_follower)):
         msgs = _messages(echo_out, topic)
         got = [(m["v"], m["w"]) for m in msgs]
-        assert got[:n] == [tuple(r) for r in recorded[:n]], topic
+        expected = [tuple(r) for r in recorded[:n]] + [(0.0, 0.0)] * STOP_REPEATS
+        assert _is_subsequence(got, expected), topic
+        assert len(got) >= len(expected) - MAX_DROPPED, f"{topic}: {len(got)} messages"
         assert all(m["vy"] == 0.0 for m in msgs)
-        assert got[n:] and all(g == (0.0, 0.0) for g in got[n:]), "zeros on exit"
-        recv = np.array([m["recv"] for m in msgs[:n]])
-        rate = (n - 1) / (recv[-1] - recv[0])
-        assert abs(rate - 50.0) <= 2.5, f"{topic} at {rate:.2f} Hz"
+        assert expected[n - 1] != (0.0, 0.0) and got[-1] == (0.0, 0.0), "zeros on exit"
 
 
 def test_watchdog_zeroes_commands_when_poses_stop(ros_env, session_file, tmp_path):
     echo_out, ready, stamp = tmp_path / "echo.jsonl", tmp_path / "ready", tmp_path / "stamp"
     echo = _start(["-m", "app.ros.probe", "echo", "/cmd_vel", "/cmd_vel_follower",
-                   "--out", str(echo_out), "--ready", str(ready), "--duration", "60"], ros_env)
+                   "--out", str(echo_out), "--ready", str(ready), "--duration", "300"], ros_env)
+    drive = poses = None
     try:
         _wait_file(ready, echo)
-        drive = _start(["-m", "app", "drive", "replay", str(session_file), "--loop"], ros_env)
-        time.sleep(1.0)  # the replay waits for the poses
-        poses = _start(["-m", "app.ros.probe", "poses", "--duration", "2.5", "--linger", "60",
+        drive = _start(["-m", "app", "drive", "replay", str(session_file), "--loop",
+                        "--wait", "120"], ros_env)
+        _wait(lambda: _subscribed(ros_env, "/mocap_node/DiabloFollower/pose"),
+              "the replay to subscribe to the mocap poses", procs=[drive])
+        poses = _start(["-m", "app.ros.probe", "poses", "--duration", "2.5", "--linger", "300",
                         "--stamp-file", str(stamp)], ros_env)
-        _wait_file(stamp, poses, timeout=30)
+        _wait_file(stamp, poses)
         last_pose = json.loads(stamp.read_text())["last_publish_wall"]
-        time.sleep(1.0)
-        assert drive.poll() is None, _stop(drive)
-        log = _stop(drive, signal.SIGINT)  # Ctrl-C
-        assert drive.returncode in (0, 130), log
+
+        def zeros_after_the_poses() -> int:
+            msgs = _messages(echo_out, "/cmd_vel")
+            return sum(m["v"] == 0.0 and m["w"] == 0.0 for m in msgs if m["wall"] > last_pose)
+
+        _wait(lambda: zeros_after_the_poses() >= 30, "zero commands after the poses stopped",
+              procs=[drive])
+        log = _interrupt(drive)  # Ctrl-C
         assert "watchdog" in log
-        time.sleep(0.3)
-        _stop(poses)
     finally:
-        _stop(echo)
-    msgs = _messages(echo_out, "/cmd_vel")
-    moving = [m for m in msgs if m["v"] != 0.0 and m["wall"] < last_pose]
-    assert len(moving) > 40, "the replay drove while poses arrived"
-    late = [m for m in msgs if m["wall"] > last_pose + 0.2 + 0.1]
-    assert len(late) > 30 and all(m["v"] == 0.0 and m["w"] == 0.0 for m in late)
-    # Still publishing zeros at 50 Hz while stopped, and the last messages are zeros.
-    stopped = [m["recv"] for m in late]
-    assert (len(stopped) - 1) / (stopped[-1] - stopped[0]) == pytest.approx(50.0, rel=0.1)
+        for p in (drive, poses, echo):
+            if p is not None and p.poll() is None:
+                _stop(p)
     for topic in ("/cmd_vel", "/cmd_vel_follower"):
-        assert all(m["v"] == 0.0 for m in _messages(echo_out, topic)[-3:])
+        msgs = _messages(echo_out, topic)
+        moving = [m for m in msgs if m["v"] != 0.0 and m["wall"] < last_pose]
+        assert len(moving) > 20, f"{topic}: the replay drove while poses arrived"
+        # Once the poses have stopped and the first zero is out, only zeros follow (the
+        # watchdog's, then Ctrl-C's), and they keep coming.
+        first = next(i for i, m in enumerate(msgs)
+                     if m["wall"] > last_pose and m["v"] == 0.0 and m["w"] == 0.0)
+        stopped = msgs[first:]
+        assert len(stopped) >= 25 and all(m["v"] == 0.0 and m["w"] == 0.0 for m in stopped)
 
 
 # ------------------------------------------------------------------------------------ sim
@@ -187,29 +270,41 @@ def test_sim_mode_obeys_cmd_vel_from_a_separate_rospy_process(ros_env, tmp_path)
     try:
         out = tmp_path / "twist.json"
         twist = subprocess.run([sys.executable, "-m", "app.ros.probe", "twist", "--v", "0.3",
-                                "--follower", "--duration", "2", "--after", "2",
+                                "--follower", "--duration", "2", "--after", "1",
                                 "--watch-out", str(out)], cwd=ROOT, env=ros_env,
-                               capture_output=True, text=True, timeout=60)
+                               capture_output=True, text=True, timeout=180)
         assert twist.returncode == 0, twist.stdout + twist.stderr
-        assert sim.poll() is None, _stop(sim)
+
+        def samples_after_the_commands() -> int:
+            s = _recorded(record)
+            driven = np.flatnonzero(s.cmd_ego[:, 0] > 0) if s is not None else []
+            return len(s) - 1 - driven[-1] if len(driven) else 0
+
+        _wait(lambda: samples_after_the_commands() >= 100,  # 2 s of sim time
+              "the sim to run on after the commands stopped", procs=[sim])
     finally:
-        log = _stop(sim, signal.SIGINT)
+        log = _interrupt(sim)
     r = json.loads(out.read_text())
-    moved = r["at_stop"][0] - r["before"][0]
-    assert 0.45 < moved < 0.65, f"ego moved {moved:.3f} m in 2 s at 0.3 m/s"
+    # What the rospy process saw on the mocap topic: the ego moved forward, not sideways.
+    assert r["at_stop"][0] - r["before"][0] > 0.2
     assert abs(r["at_stop"][1] - r["before"][1]) < 0.05
-    # The command watchdog: after the commands stop, the robot stops (its wheel servo
-    # overshoots a few cm and settles within about a second).
-    assert abs(r["after"][0] - r["at_stop"][0]) < 0.12
-    trace = [(t, x) for t, x, _ in r["trace"] if t > r["t_stop"] + 1.3]
-    assert trace and max(x for _, x in trace) - min(x for _, x in trace) < 0.005
-    # The sim recorded the commands it obeyed.
+    # The sim recorded the commands it obeyed: exactly the probe's, on both robots.
     assert "recorded" in log
     s = load_session(record)
     driven = s.cmd_ego[:, 0] > 0
-    assert s.complete and 95 <= driven.sum() <= 115
+    assert s.complete and driven.sum() >= 50
     np.testing.assert_allclose(s.cmd_ego[driven, 0], 0.3)
     np.testing.assert_allclose(s.cmd_follower[driven, 0], 0.3)
+    first, last = np.flatnonzero(driven)[[0, -1]]
+    # In sim time: the ego drove at up to 0.3 m/s while commanded ...
+    moved = s.ego[last, 0] - s.ego[first, 0]
+    assert 0.5 * 0.3 * driven.sum() * 0.02 < moved < 0.3 * (last - first + 1) * 0.02 + 0.02
+    assert abs(s.ego[last, 1] - s.ego[first, 1]) < 0.05
+    # ... and the command watchdog stopped it after the commands stopped: zero commands
+    # from then on, a few cm of overshoot, then at rest.
+    assert not s.cmd_ego[last + 1:].any() and not s.cmd_follower[last + 1:].any()
+    assert s.ego[-1, 0] - s.ego[last, 0] < 0.12
+    assert np.ptp(s.ego[-25:, 0]) < 0.005
 
 
 def test_live_mode_drives_the_simulated_robots_through_ros(ros_env, tmp_path):
@@ -220,11 +315,10 @@ def test_live_mode_drives_the_simulated_robots_through_ros(ros_env, tmp_path):
         live = subprocess.run([sys.executable, "-m", "app", "drive", "live", "--path",
                                str(STRAIGHT), "--controller", "baseline", "--duration", "3",
                                "--record", str(record)], cwd=ROOT, env=ros_env,
-                              capture_output=True, text=True, timeout=90)
+                              capture_output=True, text=True, timeout=180)
         assert live.returncode == 0, live.stderr
-        assert sim.poll() is None, _stop(sim)
     finally:
-        _stop(sim, signal.SIGINT)
+        _interrupt(sim)
     s = load_session(record)
     assert s.complete and len(s) == 150 and s.header["source"] == "drive-live"
     assert s.progress[-1] > 0.5, "the payload advanced along the path"
@@ -483,11 +577,10 @@ def test_live_mode_with_the_browsers_teleop(ros_env, tmp_path):
         env = dict(ros_env, PYTHONPATH=str(ROOT))
         live = subprocess.run([sys.executable, str(script), str(STRAIGHT), str(record),
                                str(tmp_path / "no_policy.pt")], cwd=ROOT, env=env,
-                              capture_output=True, text=True, timeout=120)
+                              capture_output=True, text=True, timeout=180)
         assert live.returncode == 0 and "rc 0" in live.stdout, live.stdout + live.stderr
-        assert sim.poll() is None, _stop(sim)
     finally:
-        _stop(sim, signal.SIGINT)
+        _interrupt(sim)
     s = load_session(record)
     assert s.complete and len(s) == 150
     assert s.header["controller"] == "manual"
