@@ -23,7 +23,8 @@ import pytest
 from app.model import scene as model_scene
 from app.paths import Path
 from app.ui.server import App
-from tests.test_ui import wait_for as shared_wait_for
+from tests.support import FakeClock, advance_runner, run_until
+from tests.support import wait_for as shared_wait_for
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -38,8 +39,14 @@ if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` instal
                 pytrace=False)
 
 
-def wait_for(cond, timeout: float = 15.0, what: str = "condition"):
+def wait_for(cond, timeout: float = 60.0, what: str = "condition"):
     return shared_wait_for(cond, timeout, what, poll=0.05)
+
+
+def rendered(page) -> None:
+    """Wait until the page has drawn two more frames (what it shows is on the canvas)."""
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
+                  "requestAnimationFrame(r)))")
 
 
 def distance_to_polyline(p, pts: np.ndarray) -> float:
@@ -71,22 +78,24 @@ def app(tmp_path):
     for name in ("gradual_sine.csv", "straight_5m.csv"):
         shutil.copy(ROOT / "paths" / name, paths_dir / name)
     sys.setswitchinterval(0.001)
+    # The physics and the teleop timeout run on a clock that only the test moves: the
+    # simulation advances exactly as far as each step needs, however slow the page is.
     a = App(Path.from_file(paths_dir / "gradual_sine.csv"), port=0,
             policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
-            verbose=False, load_policy_async=False).start()
+            verbose=False, load_policy_async=False, clock=FakeClock()).start()
     yield a
     a.stop()
 
 
 def test_browser_walkthrough(app):
     ARTIFACTS.mkdir(exist_ok=True)
-    t_start = time.monotonic()
+    runner, clock = app.runner, app.runner.clock
     with playwright_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.goto(app.url)
-            page.get_by_text("You have control").wait_for(timeout=30_000)
+            page.get_by_text("You have control").wait_for(timeout=120_000)
             panel = wait_for(lambda: next(iter(app.panels.values()), None), what="a client")
             # viser's own "software WebGL" notice would cover the canvas.
             close = page.locator("#webgl-software-rendering .mantine-Notification-closeButton")
@@ -103,8 +112,9 @@ def test_browser_walkthrough(app):
             page.get_by_role("button", name="Baseline", exact=True).click()
             wait_for(lambda: app.runner.snapshot.mode == "baseline", what="baseline mode")
             page.get_by_role("button", name="Play", exact=True).click()
-            wait_for(lambda: app.runner.snapshot.progress > 1.0, timeout=20,
-                     what="the payload to move 1 m along the path")
+            wait_for(lambda: runner.snapshot.running, what="Play")
+            run_until(runner, clock, lambda: runner.snapshot.progress > 1.0, limit=10.0,
+                      what="the payload to move 1 m along the path")
             snap = app.runner.snapshot
             moved = float(np.hypot(*(snap.payload_pos[:2] - start[:2])))
             assert moved > 0.9
@@ -114,7 +124,8 @@ def test_browser_walkthrough(app):
             assert not snap.dropped
             look = np.asarray(panel.client.camera.look_at)
             assert np.hypot(*(look[:2] - app.runner.snapshot.payload_pos[:2])) < 0.3
-            time.sleep(1.0)  # let the plots fill a little
+            advance_runner(runner, clock, 1.0)  # another second of plots
+            rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_1_baseline.png"))
             follow.uncheck()
             wait_for(lambda: not panel._follow, what="camera follow off")
@@ -123,17 +134,24 @@ def test_browser_walkthrough(app):
 
             # 2. Draw mode: four clicks on a top-down view.
             page.get_by_role("tab", name="Path").click()
+            t_draw = time.time()
             page.get_by_role("button", name="Draw", exact=True).click()
             wait_for(lambda: app.drawer.active, what="draw mode")
             cam = panel.client.camera
-            time.sleep(0.5)  # Draw switches to a top view of the path; override it
+            pts = app.runner.snapshot.path.points
+            centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+            # Draw switches to a top view of the path: wait until the browser has it, then
+            # override it.
+            wait_for(lambda: cam.update_timestamp > t_draw
+                     and np.allclose(np.asarray(cam.look_at)[:2], centre, atol=1e-3),
+                     what="the browser to report Draw's top view")
             t_set = time.time()
             cam.position = (2.0, -1e-3, 7.0)
             cam.look_at = (2.0, 0.0, 0.0)
             wait_for(lambda: cam.update_timestamp > t_set and abs(cam.position[2] - 7.0) < 1e-3
                      and abs(cam.look_at[0] - 2.0) < 1e-3,
                      what="the browser to report the top-down camera")
-            time.sleep(0.5)
+            rendered(page)
             box = page.locator(CANVAS).bounding_box()
             assert abs(box["width"] - cam.image_width) < 2, (box, cam.image_width)
             # A gentle zigzag in the part of the canvas that no panel covers (the GUI floats
@@ -152,7 +170,9 @@ def test_browser_walkthrough(app):
             assert len(draft) == 4
             metres_per_pixel = 2 * 7.0 * math.tan(cam.fov / 2) / cam.image_height
             assert np.abs(draft - targets).max() < 2 * metres_per_pixel, (draft, targets)
-            time.sleep(0.5)
+            wait_for(lambda: app.server.scene.get_handle_by_name("/draft/points") is not None,
+                     what="the draft in the scene")
+            rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_2_drawing.png"))
             page.get_by_role("button", name="Finish", exact=True).click()
             wait_for(lambda: app.runner.snapshot.path.source == "drawn path",
@@ -166,7 +186,7 @@ def test_browser_walkthrough(app):
             # The robots were placed at the new start.
             snap = app.runner.snapshot
             assert np.hypot(*(snap.payload_pos[:2] - targets[0])) < 0.05
-            time.sleep(0.5)
+            rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_3_drawn_path.png"))
 
             # 3. A bump ahead and a new ground friction reach MuJoCo.
@@ -193,8 +213,10 @@ def test_browser_walkthrough(app):
             assert world.model.geom_friction[bump_geom, 0] == pytest.approx(0.35)
             page.get_by_role("tab", name="Run").click()
             page.get_by_role("button", name="Play", exact=True).click()
-            wait_for(lambda: app.runner.snapshot.progress > 0.4, timeout=15,
-                     what="the pair to start along the drawn path")
+            wait_for(lambda: runner.snapshot.running, what="Play")
+            run_until(runner, clock, lambda: runner.snapshot.progress > 0.4, limit=5.0,
+                      what="the pair to start along the drawn path")
+            rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_4_disturbances.png"))
 
             # 4. Hold W: every keydown, auto-repeats included, refreshes the 0.5 s drive;
@@ -219,12 +241,17 @@ def test_browser_walkthrough(app):
                 page.keyboard.up("w")
                 wait_for(lambda: len(drives) >= 6, what="the repeats to reach the server")
                 assert set(drives) == {(1.0, 0.0, False)}
-                wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=3,
-                         what="the drive to stop after the key is released")
+                # The keys reached the server with the runner's clock standing still: the
+                # drive lasts the 0.5 s timeout of clock time from then, and stops.
+                took = run_until(runner, clock,
+                                 lambda: runner.snapshot.teleop_stick == (0.0, 0.0),
+                                 limit=2.0, what="the drive to stop after the key is released")
+                assert took == pytest.approx(0.5, abs=0.06)
+                advance_runner(runner, clock, 0.5)  # the ramp down
             finally:
                 app.actions.drive = real_drive
             moved = app.runner.snapshot.bases[0][:2] - x0
-            assert moved @ np.array([math.cos(yaw), math.sin(yaw)]) > 0.15
+            assert moved @ np.array([math.cos(yaw), math.sin(yaw)]) > 0.08
             assert not app.ui_errors, app.ui_errors
             assert app.runner.alive
         finally:
@@ -232,4 +259,3 @@ def test_browser_walkthrough(app):
     if os.environ.get("UPDATE_SCREENSHOT"):
         (ROOT / "docs").mkdir(exist_ok=True)
         shutil.copy(ARTIFACTS / "ui_1_baseline.png", ROOT / "docs" / "screenshot.png")
-    assert time.monotonic() - t_start < 90
