@@ -1,9 +1,11 @@
 # Two commands: `make run` (install into .venv and start the web app) and `make test`.
+# `make test-under-load` runs the same suite beside two CPU burners (installs nothing;
+# VENV=... points it at an existing environment).
 PY ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
-VENV := .venv
+VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test install install-test system-deps lint bench
+.PHONY: run test test-under-load install install-test system-deps lint bench
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -30,6 +32,11 @@ system-deps:
 test: install-test system-deps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# The whole suite (ruff + pytest, as `make test`, without the install) while two
+# CPU-burning processes run beside it; exits with the suite's status.
+test-under-load:
+	VENV=$(VENV) tests/under_load.sh
 
 lint: install-test
 	$(BIN)/ruff check .
