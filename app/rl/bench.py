@@ -3,6 +3,10 @@
 The limit is the raw ``mj_step`` rate of the same model (one core) divided by the physics
 steps per control period; the training env runs one worker process per core, so its ratio
 to the one-core limit can exceed one (``ratio_per_core`` divides by the workers).
+``two_core_limit`` is twice the one-core limit (this machine's two cores all on physics) and
+``ratio_two_core`` the env's share of it (issue 14 asks for 0.8); ``worker_busy`` is the
+fraction of the timed wall clock each worker spent inside ``WorldBatch.step`` (the rest is
+waiting for the slower worker, the doorbell and the main process).
 """
 
 from __future__ import annotations
@@ -26,11 +30,14 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2) ->
         base = np.array([0.4, 0.0, 0.4, 0.0, 0.0])
         for _ in range(5):  # warm up
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
+        busy0 = env.busy_seconds()
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
             steps += num_envs
-        rate = steps / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        rate = steps / wall
+        busy = None if busy0 is None else ((env.busy_seconds() - busy0) / wall).round(3)
     finally:
         env.close()
     limit = physics["raw_mj_step_per_s"] / DECIMATION
@@ -39,6 +46,9 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2) ->
         "physics_limit_env_steps_per_s": round(limit, 1),
         "ratio": round(rate / limit, 3),
         "ratio_per_core": round(rate / limit / workers, 3),
+        "two_core_limit": round(2 * limit, 1),
+        "ratio_two_core": round(rate / (2 * limit), 3),
+        "worker_busy": None if busy is None else busy.tolist(),
         "num_envs": num_envs,
         "workers": workers,
         "cpu_count": os.cpu_count(),

@@ -15,13 +15,13 @@ observations and actions.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from app import paths as P
 from app.model import dimensions as D
+from app.rl.workers import WorkerPool
 from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import ACT_DIM, ACTION_LIMITS, OBS_DIM, PathTask, TaskConfig
 
@@ -169,21 +169,18 @@ class WorldBatch:
         return self._noisy(self.obs), reward, done, timeout, info
 
 
-def _worker(conn, config: EnvConfig, env_ids) -> None:
-    batch = WorldBatch(config, env_ids)
-    while True:
-        cmd, arg = conn.recv()
-        if cmd == "step":
-            conn.send(batch.step(arg))
-        elif cmd == "reset":
-            conn.send(batch.reset_all())
-        elif cmd == "close":
-            conn.close()
-            return
+def split_by_path(num_envs: int, num_paths: int, num_workers: int) -> list[np.ndarray]:
+    """World ids per worker: ordered by path, then cut into equal runs, so that each worker
+    evaluates few :class:`PathTask` groups (a PathTask call costs the same for 8 worlds as
+    for 16; with 128 worlds on 8 paths each worker gets 4 whole paths instead of 8 halves)."""
+    ids = np.arange(num_envs)
+    order = ids[np.lexsort((ids, ids % num_paths))]
+    return [np.sort(part) for part in np.array_split(order, min(num_workers, num_envs))]
 
 
 class VecPathEnv:
-    """All training worlds: in-process for one worker, else split over worker processes."""
+    """All training worlds: in-process for one worker, else split over worker processes
+    (app/rl/workers.py: shared memory, prompt and certain shutdown)."""
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = config or EnvConfig()
@@ -192,47 +189,37 @@ class VecPathEnv:
             raise ValueError("num_envs and num_workers must be >= 1")
         self.num_envs = c.num_envs
         self.num_obs, self.num_actions = OBS_DIM, ACT_DIM
-        slices = np.array_split(np.arange(c.num_envs), min(c.num_workers, c.num_envs))
-        self.slices = slices
+        self.slices = split_by_path(c.num_envs, len(c.paths), c.num_workers)
         self._local: WorldBatch | None = None
-        self._conns = []
-        self._procs = []
-        if len(slices) == 1:
-            self._local = WorldBatch(c, slices[0])
+        self._pool: WorkerPool | None = None
+        if len(self.slices) == 1:
+            self._local = WorldBatch(c, self.slices[0])
         else:
-            ctx = mp.get_context("spawn")
-            for ids in slices:
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, c, ids), daemon=True)
-                p.start()
-                self._conns.append(parent)
-                self._procs.append(p)
+            self._pool = WorkerPool(WorldBatch, c, self.slices, OBS_DIM, ACT_DIM)
 
     def reset(self) -> np.ndarray:
         if self._local:
             return self._local.reset_all()
-        for conn in self._conns:
-            conn.send(("reset", None))
-        return np.concatenate([conn.recv() for conn in self._conns])
+        self._pool.reset()
+        return self._pool.arrays["obs"].copy()
 
     def step(self, actions: np.ndarray):
+        """(obs, reward, done, timeout, info) for every world, as fresh arrays."""
         actions = np.asarray(actions, dtype=np.float64)
         if self._local:
             return self._local.step(actions)
-        for conn, ids in zip(self._conns, self.slices, strict=True):
-            conn.send(("step", actions[ids]))
-        parts = [conn.recv() for conn in self._conns]
-        return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
+        self._pool.step(actions)
+        a = self._pool.arrays
+        return tuple(a[k].copy() for k in ("obs", "reward", "done", "timeout", "info"))
+
+    @property
+    def worker_pids(self) -> list[int]:
+        return self._pool.pids if self._pool else []
+
+    def busy_seconds(self) -> np.ndarray | None:
+        """Seconds each worker process has spent stepping (None in-process)."""
+        return self._pool.busy_seconds() if self._pool else None
 
     def close(self) -> None:
-        for conn in self._conns:
-            try:
-                conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-        self._conns, self._procs = [], []
-
+        if self._pool:
+            self._pool.close()

@@ -1,0 +1,147 @@
+"""Training worker processes: the same transitions as in-process, and a shutdown that always
+ends (success, a failing or killed worker, Ctrl-C)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.rl.env import EnvConfig, VecPathEnv, WorldBatch, split_by_path
+from app.rl.workers import WorkerError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped, counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _wait_gone(pids, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids), [p for p in pids if _alive(p)]
+
+
+def test_split_by_path_gives_each_worker_whole_paths():
+    parts = split_by_path(128, 8, 2)
+    assert [len(p) for p in parts] == [64, 64]
+    assert sorted(np.concatenate(parts).tolist()) == list(range(128))
+    assert [sorted(set((p % 8).tolist())) for p in parts] == [[0, 1, 2, 3], [4, 5, 6, 7]]
+    assert [len(p) for p in split_by_path(5, 8, 2)] == [3, 2]
+    assert len(split_by_path(1, 8, 2)) == 1
+    assert [len(p) for p in split_by_path(10, 1, 3)] == [4, 3, 3]  # one path: split it
+
+
+def test_workers_give_the_same_transitions_as_in_process_batches():
+    """The process machinery moves data only: each worker's slice stepped here, with the same
+    seeds and actions (noise on), gives bit-identical observations, rewards and flags."""
+    cfg = EnvConfig(num_envs=6, num_workers=2, seed=3)
+    env = VecPathEnv(cfg)
+    try:
+        assert len(env.slices) == 2
+        ref = [WorldBatch(cfg, ids) for ids in env.slices]
+        obs = env.reset()
+        want = np.zeros_like(obs)
+        for b, ids in zip(ref, env.slices, strict=True):
+            want[ids] = b.reset_all()
+        np.testing.assert_array_equal(obs, want)
+        rng = np.random.default_rng(1)
+        for _ in range(8):
+            act = rng.normal([0.3, 0.0, 0.3, 0.0, 0.0], 0.3, (6, 5))
+            got = env.step(act)
+            for b, ids in zip(ref, env.slices, strict=True):
+                for g, w in zip(got, b.step(act[ids]), strict=True):
+                    np.testing.assert_array_equal(g[ids], w)
+    finally:
+        env.close()
+
+
+def test_a_killed_worker_raises_a_one_line_error_naming_it():
+    env = VecPathEnv(EnvConfig(num_envs=4, num_workers=2))
+    pids = env.worker_pids
+    try:
+        env.reset()
+        env.step(np.zeros((4, 5)))
+        os.kill(pids[1], signal.SIGKILL)
+        with pytest.raises(WorkerError, match=r"training worker 1 \(pid \d+\) was killed by "
+                                               r"signal 9") as err:
+            for _ in range(100):
+                env.step(np.zeros((4, 5)))
+        assert "\n" not in str(err.value)
+    finally:
+        env.close()
+    _wait_gone(pids)
+
+
+def test_an_error_in_a_worker_comes_back_as_one_line_and_stops_the_pool():
+    env = VecPathEnv(EnvConfig(num_envs=4, num_workers=2))
+    pids = env.worker_pids
+    env.reset()
+    with pytest.raises(WorkerError, match=r"training worker 0 failed during step: ValueError: "
+                                           r"command: need 5 finite numbers") as err:
+        env.step(np.full((4, 5), np.nan))
+    assert "\n" not in str(err.value)
+    _wait_gone(pids)  # the pool closed itself
+    env.close()  # and closing again is harmless
+
+
+def _children(pid: int) -> list[int]:
+    """The worker processes (spawned children running multiprocessing.spawn) of ``pid``."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat[1]) == pid and b"spawn_main" in cmd:
+            out.append(int(entry))
+    return out
+
+
+def _start_training(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "train", "--iterations", "1000", "--num-envs", "4",
+         "--workers", "2", "--log-dir", str(tmp_path), "--no-progress"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    # Training has started once the first iteration is logged.
+    while not (tmp_path / "curve.jsonl").exists():
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
+        assert time.monotonic() < deadline, "training did not start"
+        time.sleep(0.2)
+    workers = _children(proc.pid)
+    assert len(workers) == 2, workers
+    return proc, workers
+
+
+def test_training_exits_promptly_with_one_line_when_a_worker_is_killed(tmp_path):
+    proc, workers = _start_training(tmp_path)
+    os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err, err[-3000:]
+    assert len(lines) == 1 and "training worker 0" in lines[0] and "signal 9" in lines[0], err
+    _wait_gone(workers)
+
+
+def test_training_exits_on_ctrl_c_and_takes_its_workers_along(tmp_path):
+    proc, workers = _start_training(tmp_path)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    _wait_gone(workers)
