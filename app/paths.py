@@ -610,6 +610,10 @@ class Path:
         self.source = source
         seg = np.diff(self.points, axis=0)
         self._seg = seg
+        # Coordinates as separate contiguous arrays: the windowed searches gather and combine
+        # x and y apart, which is several times cheaper than reducing over an axis of 2.
+        self._px, self._py = self.points[:, 0].copy(), self.points[:, 1].copy()
+        self._sx, self._sy = seg[:, 0].copy(), seg[:, 1].copy()
         self._seg_len2 = (seg ** 2).sum(axis=1)
         self.s = _arc_length(self.points)
         self.length = float(self.s[-1])
@@ -679,8 +683,9 @@ class Path:
     def _nearest(self, q: np.ndarray, hint, window) -> np.ndarray:
         out = np.empty(len(q), dtype=np.int64)
         for rows, idx, mask in self._candidates(q, hint, window, len(self)):
-            d2 = ((self.points[idx] - q[rows, None, :]) ** 2).sum(axis=-1)
-            out[rows] = self._pick(idx, d2, mask)[1]
+            dx = self._px[idx] - q[rows, 0, None]
+            dy = self._py[idx] - q[rows, 1, None]
+            out[rows] = self._pick(idx, dx * dx + dy * dy, mask)[1]
         return out
 
     def nearest_index(self, xy, hint=None, window: float | None = None):
@@ -732,10 +737,12 @@ class Path:
         best_t = np.empty(len(q))
         best_d2 = np.empty(len(q))
         for rows, idx, mask in self._candidates(q, hint, window, len(self) - 1):
-            ab = self._seg[idx]
-            rel = q[rows, None, :] - self.points[idx]
-            t = np.clip((rel * ab).sum(axis=-1) / self._seg_len2[idx], 0.0, 1.0)
-            d2 = ((rel - t[..., None] * ab) ** 2).sum(axis=-1)
+            ax, ay = self._sx[idx], self._sy[idx]
+            rx = q[rows, 0, None] - self._px[idx]
+            ry = q[rows, 1, None] - self._py[idx]
+            t = np.clip((rx * ax + ry * ay) / self._seg_len2[idx], 0.0, 1.0)
+            ex, ey = rx - t * ax, ry - t * ay
+            d2 = ex * ex + ey * ey
             k, best_j[rows] = self._pick(idx, d2, mask)
             r = np.arange(len(rows))
             best_t[rows] = t[r, k]
