@@ -40,7 +40,8 @@ _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWAR
 def _float_list(value, n: int, name: str) -> list[float]:
     """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
     try:
-        out = [float(v) for v in (value.ravel() if isinstance(value, np.ndarray) else value)]
+        out = [float(v) for v in (value.ravel().tolist() if isinstance(value, np.ndarray)
+                                  else value)]
     except (TypeError, ValueError):
         out = []
     if len(out) != n or not all(math.isfinite(v) for v in out):
@@ -273,7 +274,7 @@ class World:
                 raise ValueError("command: give a 5-vector or body twists, not both")
             cmd = _float_list(command, 5, "command")
             cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
-            q = self.data.qpos
+            q = self.data.qpos.tolist()  # plain floats: numpy scalar arithmetic is slower
             e, f = self._base_qadr.tolist()
             bvx, bvy, bw = geometry.follower_body_twist_scalar(
                 (q[e], q[e + 1], q[e + 3]), (q[f], q[f + 1], q[f + 3]), cmd[2:])
@@ -298,7 +299,7 @@ class World:
     def _write_ctrl(self, v, w, set_prev: bool = False) -> None:
         """Run both robots' firmware and write the actuator targets (and leg gains)."""
         d = self.data
-        q = d.qpos
+        q = d.qpos.tolist()  # plain floats for the firmware (numpy scalars cost ~3x per op)
         if not set_prev:
             self._ctrl_prev[:] = d.ctrl
         ctrl = self._ctrl_list
@@ -341,7 +342,9 @@ class World:
         if DECIMATION - k:
             mujoco.mj_step(m, d, nstep=DECIMATION - k)
         # MuJoCo resets the data itself on a bad state and counts a warning.
-        if d.warning.number[_BAD_STATE].any() or not math.isfinite(float(d.qpos.sum())):
+        warn = d.warning.number
+        if (warn[_BAD_STATE[0]] or warn[_BAD_STATE[1]] or warn[_BAD_STATE[2]]
+                or not math.isfinite(float(d.qpos.sum()))):
             msg = f"physics became unstable (NaN) near t={t0:.2f} s; the world was reset"
             self.reset()
             return msg
