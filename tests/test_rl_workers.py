@@ -145,3 +145,17 @@ def test_training_exits_on_ctrl_c_and_takes_its_workers_along(tmp_path):
     proc.communicate(timeout=60)
     assert proc.returncode == 130
     _wait_gone(workers)
+
+
+def test_workers_that_die_while_starting_do_not_hang_the_main_process(tmp_path):
+    """A script without the ``__main__`` guard: every spawned worker re-runs it and dies while
+    bootstrapping. CPython's spawn writes its payload into the child's pipe while holding
+    the pipe's read end itself, so a payload over 64 KiB (the training paths) used to block
+    the main process for ever; the pool keeps that payload small and reports the death."""
+    script = tmp_path / "no_guard.py"
+    script.write_text("from app.rl.env import EnvConfig, VecPathEnv\n"
+                      "VecPathEnv(EnvConfig(num_envs=4, num_workers=2))\n")
+    proc = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode != 0
+    assert "WorkerError: training worker" in proc.stderr and "during start" in proc.stderr

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import multiprocessing as mp
+import pickle
 import signal
 import time
 import weakref
@@ -66,13 +67,17 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def worker_main(conn: Connection, make_batch: Callable, config, env_ids: np.ndarray,
-                buffers: SharedBuffers, index: int) -> None:
+def worker_main(conn: Connection, job, buffers: SharedBuffers, index: int) -> None:
     """A worker's loop: build its batch, then answer step/reset doorbells until told to quit
-    or its pipe closes. Errors go back as one line; the worker then exits."""
+    or its pipe closes. Errors go back as one line; the worker then exits.
+
+    ``job`` is the pickled ``(make_batch, config, env_ids)`` in shared memory: the spawn
+    payload that the main process writes into the child's pipe stays small. (CPython writes
+    it while still holding the pipe's read end itself; a payload over the pipe's 64 KiB, such
+    as the training paths, blocks the main process for ever if the child dies first.)"""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    ids = np.asarray(env_ids)
     try:
+        make_batch, config, ids = pickle.loads(bytes(job))
         a = buffers.arrays()
         batch = make_batch(config, ids)
         conn.send_bytes(_OK)
@@ -120,9 +125,12 @@ class WorkerPool:
         self._conns: list[Connection] = []
         self._procs: list = []
         for k, ids in enumerate(slices):
+            blob = pickle.dumps((make_batch, config, np.asarray(ids)))
+            job = mp.RawArray(ctypes.c_char, len(blob))
+            job.raw = blob
             parent, child = ctx.Pipe()
             p = ctx.Process(target=worker_main, name=f"train-worker-{k}", daemon=True,
-                            args=(child, make_batch, config, ids, self.buffers, k))
+                            args=(child, job, self.buffers, k))
             p.start()
             child.close()
             self._conns.append(parent)
