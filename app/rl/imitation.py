@@ -15,6 +15,7 @@ teacher acts on the same noisy observation the student gets.
 from __future__ import annotations
 
 import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,8 +63,10 @@ def collect_demonstrations(env: EnvConfig, cfg: ImitationConfig) -> tuple[np.nda
     ctx = mp.get_context("spawn")
     jobs = [(env, np.arange(w * cfg.envs_per_worker, (w + 1) * cfg.envs_per_worker), cfg.steps,
              cfg.extra_action_noise, cfg.seed + w) for w in range(cfg.workers)]
-    with ctx.Pool(cfg.workers) as pool:
-        parts = pool.starmap(_collect, jobs)
+    # An executor, not a Pool: a Pool waits for ever on the task of a worker that died; this
+    # raises BrokenProcessPool at once.
+    with ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
+        parts = list(pool.map(_collect, *zip(*jobs, strict=True)))
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
