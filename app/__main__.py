@@ -23,6 +23,11 @@ def _bench(argv: list[str]) -> int:
     p.add_argument("--ui", action="store_true", help="benchmark the web app with clients")
     p.add_argument("--clients", type=int, default=4)
     p.add_argument("--train", action="store_true", help="benchmark the training env")
+    p.add_argument("--backend", choices=("mujoco", "warp"), default="mujoco",
+                   help="--train: physics engine")
+    p.add_argument("--num-envs", type=int, default=128, help="--train: worlds")
+    p.add_argument("--workers", type=int, default=None,
+                   help="--train: worker processes (default 2; 1 with --backend warp)")
     args = p.parse_args(argv)
     if args.seconds <= 0 or args.clients < 1:
         raise CliError("--seconds and --clients must be positive")
@@ -33,7 +38,9 @@ def _bench(argv: list[str]) -> int:
     elif args.train:
         from app.rl.bench import train_bench
 
-        result = train_bench(seconds=args.seconds)
+        workers = args.workers or (1 if args.backend == "warp" else 2)
+        result = train_bench(seconds=args.seconds, num_envs=args.num_envs, workers=workers,
+                             backend=args.backend)
     else:
         from app.bench import physics_bench
 

@@ -21,9 +21,10 @@ from app.rl.env import EnvConfig, VecPathEnv
 from app.sim.world import DECIMATION
 
 
-def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2) -> dict:
+def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
+                backend: str = "mujoco") -> dict:
     physics = physics_bench(seconds=min(seconds, 4.0))
-    env = VecPathEnv(EnvConfig(num_envs=num_envs, num_workers=workers))
+    env = VecPathEnv(EnvConfig(num_envs=num_envs, num_workers=workers, backend=backend))
     try:
         env.reset()
         rng = np.random.default_rng(0)
@@ -49,6 +50,7 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2) ->
         "two_core_limit": round(2 * limit, 1),
         "ratio_two_core": round(rate / (2 * limit), 3),
         "worker_busy": None if busy is None else busy.tolist(),
+        "backend": backend,
         "num_envs": num_envs,
         "workers": workers,
         "cpu_count": os.cpu_count(),

@@ -62,6 +62,7 @@ class EnvConfig:
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
     time_limit: float = 60.0
     seed: int = 0
+    backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -83,6 +84,11 @@ class WorldBatch:
         self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
                       for k, g in groups if len(g)]
         self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
+        self.warp = None
+        if config.backend == "warp":
+            from app.sim.warp_backend import WarpPhysics
+
+            self.warp = WarpPhysics(self.worlds)
         self.obs = np.zeros((self.n, OBS_DIM))
         self.poses = np.zeros((self.n, 3, 3))
         self.payload_z = np.zeros(self.n)
@@ -138,14 +144,25 @@ class WorldBatch:
         return obs + self.rng.normal(0.0, s, obs.shape) if s > 0 else obs.copy()
 
     # -- stepping --------------------------------------------------------------------------
+    def _step_worlds(self, applied: np.ndarray) -> np.ndarray:
+        """One control period of every world (C MuJoCo here, or all at once with Warp);
+        True where the physics had to reset a world."""
+        crashed = np.zeros(self.n, dtype=bool)
+        if self.warp is not None:
+            crashed[:] = [e is not None for e in self.warp.step(applied)]
+            for i in range(self.n):
+                self._read(i)
+            return crashed
+        for i, w in enumerate(self.worlds):
+            crashed[i] = w.step(applied[i]).physics_error is not None
+            self._read(i)
+        return crashed
+
     def step(self, actions: np.ndarray):
         s = self.config.action_noise
         noisy = actions + self.rng.normal(0.0, s, actions.shape) if s > 0 else actions
         applied = np.clip(noisy, -ACTION_LIMITS, ACTION_LIMITS)
-        crashed = np.zeros(self.n, dtype=bool)
-        for i, w in enumerate(self.worlds):
-            crashed[i] = w.step(applied[i]).physics_error is not None
-            self._read(i)
+        crashed = self._step_worlds(applied)
         reward = np.zeros(self.n)
         done = np.zeros(self.n, dtype=bool)
         timeout = np.zeros(self.n, dtype=bool)
@@ -187,6 +204,8 @@ class VecPathEnv:
         c = self.config
         if c.num_envs < 1 or c.num_workers < 1:
             raise ValueError("num_envs and num_workers must be >= 1")
+        if c.backend not in ("mujoco", "warp"):
+            raise ValueError(f"backend: 'mujoco' or 'warp', got {c.backend!r}")
         self.num_envs = c.num_envs
         self.num_obs, self.num_actions = OBS_DIM, ACT_DIM
         self.slices = split_by_path(c.num_envs, len(c.paths), c.num_workers)

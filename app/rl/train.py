@@ -247,6 +247,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
     p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
     p.add_argument("--workers", type=int, default=EnvConfig.num_workers)
+    p.add_argument("--backend", choices=("mujoco", "warp"), default=EnvConfig.backend,
+                   help="physics engine: C MuJoCo, or MuJoCo Warp (pip install -e '.[gpu]')")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
     p.add_argument("--resume", help="checkpoint (.pt) to continue from")
@@ -272,7 +274,7 @@ def main(argv: list[str]) -> int:
     init_std = args.init_std or (0.05 if args.warm_start else PPOConfig.init_std)
     config = TrainConfig(iterations=args.iterations, seed=args.seed,
                          env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers,
-                                       seed=args.seed),
+                                       seed=args.seed, backend=args.backend),
                          ppo=PPOConfig(init_std=init_std, learning_rate=args.learning_rate,
                                        schedule=args.schedule,
                                        save_interval=args.save_interval),

@@ -269,6 +269,16 @@ class World:
     def step(self, command=None, *, ego_twist=None, follower_twist=None) -> StepInfo:
         """One control period. ``command`` is the policy's 5-vector (v_e, w_e, v_fx, v_fy,
         w_f), clamped to the paper's limits; or give two body twists (v, w) directly."""
+        lateral = self.apply_command(command, ego_twist=ego_twist,
+                                     follower_twist=follower_twist)
+        err = self._advance()
+        self._state = None
+        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
+                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+
+    def apply_command(self, command=None, *, ego_twist=None, follower_twist=None) -> float:
+        """:meth:`step` without the physics (app/sim/warp_backend.py steps that): the
+        firmware writes ``data.ctrl``; returns the lateral velocity that was dropped."""
         if command is not None:
             if ego_twist is not None or follower_twist is not None:
                 raise ValueError("command: give a 5-vector or body twists, not both")
@@ -287,10 +297,7 @@ class World:
             lateral = 0.0
         self._dropped_lateral = lateral
         self._write_ctrl(v, w)
-        err = self._advance()
-        self._state = None
-        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
-                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+        return lateral
 
     @staticmethod
     def _twist_arg(value, name: str) -> list[float]:
