@@ -7,6 +7,10 @@ to the one-core limit can exceed one (``ratio_per_core`` divides by the workers)
 ``ratio_two_core`` the env's share of it (issue 14 asks for 0.8); ``worker_busy`` is the
 fraction of the timed wall clock each worker spent inside ``WorldBatch.step`` (the rest is
 waiting for the slower worker, the doorbell and the main process).
+``cpu_us_per_env_step`` is the CPU time of the workers and the main process per env step,
+and ``cpu_bound_ratio_two_core`` the ratio that rate would give on two otherwise idle cores
+with no waiting: a figure that other jobs on the machine disturb far less than the wall
+clock (they still slow the caches).
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
         base = np.array([0.4, 0.0, 0.4, 0.0, 0.0])
         for _ in range(5):  # warm up
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
-        busy0 = env.busy_seconds()
+        busy0, cpu0 = env.busy_seconds(), env.cpu_seconds()
+        main0 = time.process_time()
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
@@ -39,6 +44,9 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
         wall = time.perf_counter() - t0
         rate = steps / wall
         busy = None if busy0 is None else ((env.busy_seconds() - busy0) / wall).round(3)
+        cpu = time.process_time() - main0
+        if cpu0 is not None:
+            cpu += float((env.cpu_seconds() - cpu0).sum())
     finally:
         env.close()
     limit = physics["raw_mj_step_per_s"] / DECIMATION
@@ -50,6 +58,8 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
         "two_core_limit": round(2 * limit, 1),
         "ratio_two_core": round(rate / (2 * limit), 3),
         "worker_busy": None if busy is None else busy.tolist(),
+        "cpu_us_per_env_step": round(cpu / steps * 1e6, 1),
+        "cpu_bound_ratio_two_core": round(2 / (cpu / steps) / (2 * limit), 3),
         "backend": backend,
         "num_envs": num_envs,
         "workers": workers,

@@ -239,6 +239,10 @@ class VecPathEnv:
         """Seconds each worker process has spent stepping (None in-process)."""
         return self._pool.busy_seconds() if self._pool else None
 
+    def cpu_seconds(self) -> np.ndarray | None:
+        """Each worker process's CPU time so far (None in-process)."""
+        return self._pool.cpu_seconds() if self._pool else None
+
     def close(self) -> None:
         if self._pool:
             self._pool.close()

@@ -49,7 +49,8 @@ class SharedBuffers:
                      "done": ((n,), ctypes.c_bool),
                      "timeout": ((n,), ctypes.c_bool),
                      "info": ((n, 4), ctypes.c_double),
-                     "busy": ((num_workers,), ctypes.c_double)}  # s spent stepping, per worker
+                     "busy": ((num_workers,), ctypes.c_double),  # s spent stepping
+                     "cpu": ((num_workers,), ctypes.c_double)}  # process CPU s, per worker
         self.raw = {k: mp.RawArray(ct, int(np.prod(shape))) for k, (shape, ct) in
                     self.spec.items()}
 
@@ -97,6 +98,7 @@ def worker_main(conn: Connection, job, buffers: SharedBuffers, index: int) -> No
                 obs = batch.reset_all()
             a["obs"][ids] = obs
             a["busy"][index] += time.perf_counter() - t0
+            a["cpu"][index] = time.process_time()
             conn.send_bytes(_OK)
     except Exception as exc:  # noqa: BLE001 - reported to the main process as one line
         try:
@@ -158,6 +160,10 @@ class WorkerPool:
     def busy_seconds(self) -> np.ndarray:
         """Seconds each worker has spent stepping or resetting (for the bench)."""
         return self.arrays["busy"].copy()
+
+    def cpu_seconds(self) -> np.ndarray:
+        """Each worker's process CPU time at its last answer (for the bench)."""
+        return self.arrays["cpu"].copy()
 
     def _ring(self, cmd: bytes, what: str) -> None:
         try:
