@@ -40,7 +40,8 @@ _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWAR
 def _float_list(value, n: int, name: str) -> list[float]:
     """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
     try:
-        out = [float(v) for v in (value.ravel() if isinstance(value, np.ndarray) else value)]
+        out = [float(v) for v in (value.ravel().tolist() if isinstance(value, np.ndarray)
+                                  else value)]
     except (TypeError, ValueError):
         out = []
     if len(out) != n or not all(math.isfinite(v) for v in out):
@@ -271,6 +272,18 @@ class World:
         w_f), clamped to the paper's limits; or give two body twists (v, w) directly.
         ``follower_conversion`` turns the command's follower part into its body twist: the
         SE(2) adjoint, or the paper node's formula (:func:`geometry.follower_command`)."""
+        lateral = self.apply_command(command, ego_twist=ego_twist,
+                                     follower_twist=follower_twist,
+                                     follower_conversion=follower_conversion)
+        err = self._advance()
+        self._state = None
+        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
+                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+
+    def apply_command(self, command=None, *, ego_twist=None, follower_twist=None,
+                      follower_conversion: str = "adjoint") -> float:
+        """:meth:`step` without the physics (app/sim/warp_backend.py steps that): the
+        firmware writes ``data.ctrl``; returns the lateral velocity that was dropped."""
         if follower_conversion not in geometry.FOLLOWER_CONVERSIONS:
             raise ValueError(f"follower_conversion: expected one of "
                              f"{', '.join(geometry.FOLLOWER_CONVERSIONS)}, "
@@ -280,7 +293,7 @@ class World:
                 raise ValueError("command: give a 5-vector or body twists, not both")
             cmd = _float_list(command, 5, "command")
             cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
-            q = self.data.qpos
+            q = self.data.qpos.tolist()  # plain floats: numpy scalar arithmetic is slower
             e, f = self._base_qadr.tolist()
             bvx, bw, lateral = geometry.follower_command(
                 follower_conversion, (q[e], q[e + 1], q[e + 3]),
@@ -293,10 +306,7 @@ class World:
             lateral = 0.0
         self._dropped_lateral = lateral
         self._write_ctrl(v, w)
-        err = self._advance()
-        self._state = None
-        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
-                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+        return lateral
 
     @staticmethod
     def _twist_arg(value, name: str) -> list[float]:
@@ -305,7 +315,7 @@ class World:
     def _write_ctrl(self, v, w, set_prev: bool = False) -> None:
         """Run both robots' firmware and write the actuator targets (and leg gains)."""
         d = self.data
-        q = d.qpos
+        q = d.qpos.tolist()  # plain floats for the firmware (numpy scalars cost ~3x per op)
         if not set_prev:
             self._ctrl_prev[:] = d.ctrl
         ctrl = self._ctrl_list
@@ -348,7 +358,9 @@ class World:
         if DECIMATION - k:
             mujoco.mj_step(m, d, nstep=DECIMATION - k)
         # MuJoCo resets the data itself on a bad state and counts a warning.
-        if d.warning.number[_BAD_STATE].any() or not math.isfinite(float(d.qpos.sum())):
+        warn = d.warning.number
+        if (warn[_BAD_STATE[0]] or warn[_BAD_STATE[1]] or warn[_BAD_STATE[2]]
+                or not math.isfinite(float(d.qpos.sum()))):
             msg = f"physics became unstable (NaN) near t={t0:.2f} s; the world was reset"
             self.reset()
             return msg
