@@ -20,7 +20,6 @@ import math
 import os
 import re
 from collections.abc import Sequence
-from pathlib import Path as _FsPath
 
 import numpy as np
 
@@ -81,22 +80,16 @@ def _short(text: str, limit: int = 40) -> str:
 
 
 def load_path(file: str | os.PathLike) -> np.ndarray:
-    """Read a CSV path file (header ``x,y``) into a validated ``(N, 2)`` array."""
+    """Read a CSV path file (header ``x,y``) into a validated ``(N, 2)`` array. Only a
+    regular file of at most :data:`MAX_PATH_BYTES` is read (a FIFO or ``/dev/zero`` is
+    refused, not waited on or read for ever)."""
+    from app.safefiles import FileRefused, read_limited
+
     source = os.fspath(file)
-    fs_path = _FsPath(source)
     try:
-        if not fs_path.exists():
-            raise _fail(source, "file not found")
-        if fs_path.is_dir():
-            raise _fail(source, "is a directory, not a path file")
-        size = fs_path.stat().st_size
-        if size > MAX_PATH_BYTES:
-            raise _fail(source, f"file is too large ({size} bytes, limit {MAX_PATH_BYTES})")
-        raw = fs_path.read_bytes()
-    except OSError as err:
-        raise _fail(source, f"cannot read file ({err.strerror or err})") from None
-    if len(raw) > MAX_PATH_BYTES:  # grew between stat and read
-        raise _fail(source, f"file is too large (limit {MAX_PATH_BYTES} bytes)")
+        raw = read_limited(source, MAX_PATH_BYTES)
+    except FileRefused as err:
+        raise PathError(str(err)) from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -297,30 +290,6 @@ def _position_integral(pts: np.ndarray, s: np.ndarray):
     return integral
 
 
-def _rdp(pts: np.ndarray, tolerance: float) -> np.ndarray:
-    """Ramer-Douglas-Peucker simplification (keeps the endpoints)."""
-    keep = np.zeros(len(pts), dtype=bool)
-    keep[[0, -1]] = True
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j <= i + 1:
-            continue
-        a, b = pts[i], pts[j]
-        ab = b - a
-        rel = pts[i + 1:j] - a
-        norm = math.hypot(*ab)
-        if norm > 0:
-            dist = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / norm
-        else:
-            dist = np.hypot(rel[:, 0], rel[:, 1])
-        k = int(np.argmax(dist))
-        if dist[k] > tolerance:
-            keep[i + 1 + k] = True
-            stack += [(i, i + 1 + k), (i + 1 + k, j)]
-    return pts[keep]
-
-
 # ---------------------------------------------------------------------------------------------
 # Arc-line paths: the exact geometry behind the generators and the corner rounding
 # ---------------------------------------------------------------------------------------------
@@ -359,116 +328,14 @@ def _advance(x, y, yaw, k, u):
     return px, py
 
 
-def _fillet_pieces(verts: np.ndarray,
-                   radius: float) -> tuple[list[tuple[float, float]], np.ndarray]:
-    """Arc-line pieces that round each corner of ``verts`` with a radius >= ``radius``.
-
-    Returns the pieces and the corners they were built from. Corners whose fillets do not
-    fit on their segments are merged (two turns the same way become one at the intersection
-    of the outer segments) or dropped (the sharper one), until every fillet fits. Spare
-    segment length then grows each fillet (half of the spare length of each neighbouring
-    segment), which keeps short straights between corners.
-    """
-    verts = verts.copy()
-    while True:
-        verts = _drop_collinear(verts)
-        if len(verts) == 2:
-            return [(float(math.hypot(*(verts[1] - verts[0]))), 0.0)], verts
-        seg = np.diff(verts, axis=0)
-        seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        turn = wrap_angle(np.diff(np.arctan2(seg[:, 1], seg[:, 0])))
-        d = np.concatenate([[0.0], _tangent_length(radius, turn), [0.0]])
-        ratio = (d[:-1] + d[1:]) / seg_len
-        worst = int(np.argmax(ratio))
-        if ratio[worst] <= 1.0:
-            break
-        verts = _fix_segment(verts, worst, turn, d)
-    slack = seg_len - d[:-1] - d[1:]
-    grow = 0.5 * np.minimum(slack[:-1], slack[1:])
-    d_in = d[1:-1] + grow
-    radii = d_in / np.tan(np.abs(turn) / 2.0)
-    d = np.concatenate([[0.0], d_in, [0.0]])
-    pieces: list[tuple[float, float]] = []
-    for j, length in enumerate(seg_len):
-        pieces.append((float(max(length - d[j] - d[j + 1], 0.0)), 0.0))
-        if j < len(turn):
-            pieces.append((float(radii[j] * abs(turn[j])), float(np.sign(turn[j]) / radii[j])))
-    return pieces, verts
-
-
-def _tangent_length(radius: float, turn: np.ndarray) -> np.ndarray:
-    """Distance from a corner to the fillet's tangent points (inf for a U-turn)."""
-    half = np.abs(turn) / 2.0
-    return np.where(half < np.pi / 2 - 1e-6, radius * np.tan(np.minimum(half, 1.5)), np.inf)
-
-
-def _drop_collinear(verts: np.ndarray) -> np.ndarray:
-    while len(verts) > 2:
-        seg = np.diff(verts, axis=0)
-        turn = wrap_angle(np.diff(np.arctan2(seg[:, 1], seg[:, 0])))
-        flat = np.flatnonzero(np.abs(turn) < 1e-6)
-        if not len(flat):
-            break
-        verts = np.delete(verts, flat[0] + 1, axis=0)
-    return verts
-
-
-def _fix_segment(verts: np.ndarray, j: int, turn: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Make segment ``j`` (vertices j, j+1) fit its fillets by merging or dropping a corner."""
-    last = len(verts) - 1
-    a, b = j, j + 1
-    if a > 0 and b < last:
-        ta, tb = turn[a - 1], turn[b - 1]
-        if np.sign(ta) == np.sign(tb) and abs(ta) + abs(tb) < np.pi - 1e-3:
-            merged = _intersect(verts[a - 1], verts[a], verts[b], verts[b + 1])
-            if merged is not None:
-                return np.concatenate([verts[:a], merged[None], verts[b + 1:]])
-    if a == 0:
-        drop = b
-    elif b == last:
-        drop = a
-    else:
-        drop = a if d[a] >= d[b] else b
-    return np.delete(verts, drop, axis=0)
-
-
-def _intersect(p0, p1, p2, p3) -> np.ndarray | None:
-    """Where the ray p0->p1 (beyond p1) meets the ray p3->p2 (beyond p2), if it does."""
-    u, w = p1 - p0, p3 - p2
-    u, w = u / np.hypot(*u), w / np.hypot(*w)
-    det = u[0] * w[1] - u[1] * w[0]
-    if abs(det) < 1e-12:
-        return None
-    rhs = p2 - p1
-    t = (rhs[0] * w[1] - rhs[1] * w[0]) / det
-    r = -(u[0] * rhs[1] - u[1] * rhs[0]) / det
-    return p1 + t * u if t >= 0 and r >= 0 else None
-
-
 def smooth_polyline(points, min_turn_radius: float = 0.8, spacing: float = 0.005, *,
                     tolerance: float = 0.02, source: str = "drawn path") -> np.ndarray:
-    """Turn a hand-drawn polyline into a smooth path with curvature <= 1/min_turn_radius.
+    """Round a hand-drawn polyline's corners to ``min_turn_radius``: see
+    :mod:`app.smoothing` (which keeps every turn, looping around one that is too tight)."""
+    from app.smoothing import smooth_polyline as smooth
 
-    The polyline is simplified (Ramer-Douglas-Peucker, ``tolerance`` metres) and its corners
-    are rounded with circular fillets of radius >= ``min_turn_radius`` (line-arc-line, so the
-    start and end points are kept exactly). The result is sampled every ``spacing`` metres
-    and its curvature checked; fillets are widened and retried if the check fails.
-    """
-    if not min_turn_radius > 0:
-        raise ValueError(f"min_turn_radius must be > 0, got {min_turn_radius}")
-    pts = validate_points(points, source)
-    simple = _rdp(pts, tolerance)
-    limit = 1.0 / min_turn_radius
-    for margin in (1.01, 1.05, 1.2, 1.5):
-        pieces, verts = _fillet_pieces(simple, min_turn_radius * margin)
-        heading = math.atan2(verts[1, 1] - verts[0, 1], verts[1, 0] - verts[0, 0])
-        out = _arc_line(pieces, spacing, (float(verts[0, 0]), float(verts[0, 1]), heading))
-        out[-1] = verts[-1]  # remove float drift from integrating the pieces
-        if len(verts) == 2 and np.hypot(*(verts[1] - verts[0])) < MIN_PATH_LENGTH:
-            raise _fail(source, "turns back on itself; draw the turn wider")
-        if np.abs(curvature(out)).max() <= limit:
-            return validate_points(out, source)
-    raise _fail(source, f"could not smooth to a turn radius of {min_turn_radius:g} m")
+    return smooth(points, min_turn_radius, spacing, tolerance=tolerance, source=source)
+
 
 
 # ---------------------------------------------------------------------------------------------

@@ -224,9 +224,49 @@ def test_smooth_two_points_is_a_straight_line():
 
 
 def test_smooth_bad_input():
-    for bad in ([[0, 0]], [[0, 0], [0, 0]], [[0, 0], [5, 0], [0, 0]], [[0, 0], [np.inf, 0]]):
+    for bad in ([[0, 0]], [[0, 0], [0, 0]], [[0, 0], [np.inf, 0]]):
         with pytest.raises(PathError):
             paths.smooth_polyline(bad)
+
+
+@pytest.mark.parametrize("polyline, turn", [
+    ([[0, 0], [1.5, 0], [0.05, 0.07]], 177),  # a sharp U-turn in three clicks (issue 11)
+    ([[0, 0], [5, 0], [0, 0]], 180),  # out and back on the same line
+    ([[0, 0], [3, 0], [3, 0.3], [0, 0.3]], 174),  # a U narrower than two radii
+])
+def test_smoothing_never_drops_a_turn(polyline, turn):
+    """A turn too tight for the radius is kept as a keyhole loop at the clicked corner
+    (and said so), not smoothed away into a short straight."""
+    from app.smoothing import smooth_path
+
+    s = smooth_path(polyline, 0.8, 0.005)
+    pts = s.points
+    assert np.abs(paths.curvature(pts)).max() <= 1 / 0.8
+    np.testing.assert_allclose(pts[[0, -1]], np.array(polyline, float)[[0, -1]], atol=1e-6)
+    drawn = float(np.hypot(*np.diff(np.array(polyline, float), axis=0).T).sum())
+    assert paths.Path(pts).length > drawn  # nothing was cut short
+    # The path still reaches the far corner and turns round there.
+    far = np.array(polyline[1] if turn != 174 else polyline[2], float)
+    assert np.hypot(*(pts - far).T).min() < 0.05
+    heading = np.unwrap(np.arctan2(*np.diff(pts, axis=0).T[::-1]))
+    assert abs(abs(heading[-1] - heading[0]) - np.radians(turn)) < np.radians(3) or \
+        abs(abs(heading[-1] - heading[0]) - (360 - turn) * np.pi / 180) < np.radians(3)
+    assert s.loops == 1 and any("loops around it" in n for n in s.notes), s.notes
+    assert any(f"{turn}°" in n for n in s.notes)
+
+
+def test_dubins_reaches_the_goal_pose():
+    from app.paths import _arc_line
+    from app.smoothing import dubins
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        p0, p1 = rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)
+        h0, h1 = rng.uniform(-np.pi, np.pi, 2)
+        pieces = dubins(p0, h0, p1, h1, 0.8)
+        assert all(abs(k) <= 1 / 0.8 + 1e-12 for _, k in pieces)
+        pts = _arc_line(pieces, 0.001, (p0[0], p0[1], h0))
+        assert np.hypot(*(pts[-1] - p1)) < 1e-6
 
 
 GENERATORS = {

@@ -1,0 +1,53 @@
+"""Sanity bounds for the paths users give (files, uploads, drawings), with clear messages.
+
+A file can be perfectly valid CSV and still be a path nobody can drive: a tenth of a metre
+long (it "completes" at t = 0), waypoints metres apart (the nearest-waypoint error jumps
+past the off-path limit), or a billion metres from the origin (the 3D view goes blank,
+the follow camera breaks and the physics blows up). :func:`check_user_path` refuses those
+with a :class:`~app.paths.PathError` that says what to change; the bounds are in
+:mod:`app.limits`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.limits import PATH_MAX_GAP, PATH_MAX_LENGTH, PATH_MIN_LENGTH, WORLD_RADIUS
+from app.paths import Path, PathError
+
+
+class OutsideWorld(PathError):
+    """A path that lies (partly) beyond :data:`~app.limits.WORLD_RADIUS`."""
+
+
+def check_world(path: Path) -> None:
+    """Refuse a path with a waypoint farther than WORLD_RADIUS from the origin."""
+    r = np.hypot(path.points[:, 0], path.points[:, 1])
+    i = int(np.argmax(r))
+    if r[i] > WORLD_RADIUS:
+        x, y = path.points[i]
+        raise OutsideWorld(f"{path.source}: waypoint {i + 1} at ({x:.4g}, {y:.4g}) m is "
+                           f"{r[i]:.3g} m from the origin; the simulated world is "
+                           f"{WORLD_RADIUS:g} m around it (shift the path towards 0, 0)")
+
+
+def check_user_path(path: Path) -> Path:
+    """Refuse a path outside the world, shorter than PATH_MIN_LENGTH, longer than
+    PATH_MAX_LENGTH or with waypoints more than PATH_MAX_GAP apart."""
+    check_world(path)
+    if path.length < PATH_MIN_LENGTH:
+        raise PathError(f"{path.source}: the path is {path.length:.2f} m long; it must be at "
+                        f"least {PATH_MIN_LENGTH:g} m (the run ends within 0.3 m of the end)")
+    if path.length > PATH_MAX_LENGTH:
+        raise PathError(f"{path.source}: the path is {path.length:.0f} m long, more than "
+                        f"{PATH_MAX_LENGTH:g} m")
+    gaps = np.hypot(*np.diff(path.points, axis=0).T)
+    j = int(np.argmax(gaps))
+    if gaps[j] > PATH_MAX_GAP:
+        raise PathError(f"{path.source}: waypoints {j + 1} and {j + 2} are {gaps[j]:.2f} m "
+                        f"apart; at most {PATH_MAX_GAP:g} m is allowed (resample the path, "
+                        f"e.g. every 0.1 m)")
+    return path
+
+
+__all__ = ["OutsideWorld", "check_user_path", "check_world"]
