@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 
-from app.cli import CliError, print_result
+from app.cli import (
+    EXIT_INTERRUPTED,
+    EXIT_SIMULATION_FAILED,
+    CliError,
+    Parser,
+    SimulationFailed,
+    fail,
+    one_line_argparse,
+    print_result,
+)
 
 COMMANDS = ("serve", "eval", "table", "train", "export", "drive", "bench")
 
@@ -17,7 +25,7 @@ def _serve(argv: list[str]) -> int:
 
 
 def _bench(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="python -m app bench", description="benchmarks")
+    p = Parser(prog="python -m app bench", description="benchmarks")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--ui", action="store_true", help="benchmark the web app with clients")
@@ -69,18 +77,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     command = argv.pop(0) if argv and argv[0] in COMMANDS else "serve"
     try:
-        return HANDLERS[command](argv) or 0
+        with one_line_argparse():
+            return HANDLERS[command](argv) or 0
+    except SimulationFailed as exc:
+        return fail(exc, EXIT_SIMULATION_FAILED)
     except (CliError, ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     except ModuleNotFoundError as exc:
         if (exc.name or "").split(".")[0] == "app":
             raise  # a bug of ours, not a missing dependency
-        print(f"error: `{command}` needs the module {exc.name!r}, which is not installed",
-              file=sys.stderr)
-        return 2
+        return fail(f"`{command}` needs the module {exc.name!r}, which is not installed")
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

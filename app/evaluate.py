@@ -5,15 +5,29 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import tempfile
+import time
 from pathlib import Path as FsPath
 
-from app.cli import print_result
+from app.cli import (
+    CliError,
+    Parser,
+    SimulationFailed,
+    print_result,
+    seed_type,
+    terminate_on_signals,
+)
 from app.control.base import Controller
 from app.episode import BUMP_LAYOUTS, Episode, place_bumps, sim_config_for
+from app.limits import LIMITS, WORLD_RADIUS
 from app.metrics import PAPER_TABLE_I, PAPER_TABLE_II
+from app.pathcheck import OutsideWorld, check_world
 from app.paths import Path, PathError
-from app.sim.world import World
+from app.safefiles import check_output, open_output
+from app.sim.world import CONTROL_DT, World
 from app.task import TaskConfig
 
 ROOT = FsPath(__file__).resolve().parents[1]
@@ -23,6 +37,9 @@ TABLE_PATHS = {"variable": PATHS_DIR / "variable_curvature.csv",
                "constant": PATHS_DIR / "constant_curvature.csv"}
 BUMP_PATH = PATHS_DIR / "straight_5m.csv"
 CONTROLLERS = ("policy", "baseline", "reactive")
+# What `eval --record NAME` writes, by the end of NAME (None: the session file itself).
+RECORD_FORMATS = {".session.jsonl": None, ".jsonl": None, ".mcap": "mcap", ".bag": "bag",
+                  ".csv": "csv"}
 
 
 def make_controller(name: str, path: Path | None = None, policy: str | None = None
@@ -36,22 +53,28 @@ def make_controller(name: str, path: Path | None = None, policy: str | None = No
 
         return ReactiveController()
     if name == "policy":
-        from app.control.policy import PolicyController
+        from app.policy_guard import GuardedPolicy, load_policy
 
-        return PolicyController.load(policy or DEFAULT_POLICY)
+        return GuardedPolicy(load_policy(policy or DEFAULT_POLICY))
     raise ValueError(f"controller: expected one of {', '.join(CONTROLLERS)}, got {name!r}")
 
 
 def run_episode(path: Path, controller: Controller, payload: str = "S1",
                 height: str | float = "max", bumps: str = "none", seed: int = 0,
                 recorder=None) -> dict:
+    """Run one episode; :class:`~app.cli.SimulationFailed` if the physics fails (the
+    world's NaN check) or the pair leaves the simulated world."""
+    try:
+        check_world(path)
+    except OutsideWorld as exc:
+        raise SimulationFailed(f"{exc}; the simulation cannot run there") from None
     world = World(sim_config_for(path, payload, height, seed))
     place_bumps(world, path, bumps)
     episode = Episode(world, path, controller, TaskConfig.for_evaluation(path))
     if recorder is not None:
         recorder.attach(episode)
     try:
-        result = episode.run()
+        result = _run(episode, path)
     finally:
         if recorder is not None:
             recorder.close()
@@ -60,21 +83,59 @@ def run_episode(path: Path, controller: Controller, payload: str = "S1",
     return result
 
 
+def _run(episode: Episode, path: Path) -> dict:
+    """:meth:`Episode.run`, stopping at the first sign of a physics failure."""
+    t0 = time.perf_counter()
+    limit = int(episode.task_config.time_limit / CONTROL_DT) + 1
+    last = None
+    for _ in range(limit):
+        last = episode.step()
+        err = last.info.physics_error
+        poses = episode.world.planar_poses()
+        if err or not all(math.isfinite(v) for v in poses.ravel()) or \
+                max(math.hypot(x, y) for x, y, _ in poses) > 2 * WORLD_RADIUS:
+            why = err or "the robots left the simulated world"
+            raise SimulationFailed(f"{path.source}: the physics failed at t = "
+                                   f"{episode.world.time:.2f} s ({why}); no metrics")
+        if last.done:
+            break
+    return episode.summary(last, time.perf_counter() - t0)
+
+
 def _height(value: str) -> str | float:
     if value in ("max", "mid"):
         return value
     try:
-        return float(value)
+        return LIMITS["leg_height"].check(float(value))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected max, mid or metres, got {value!r}") from None
+        lo, hi = LIMITS["leg_height"].lo, LIMITS["leg_height"].hi
+        raise argparse.ArgumentTypeError(f"expected max, mid or metres in {lo:g}..{hi:g}, "
+                                         f"got {value!r}") from None
 
 
-def _parser(prog: str, description: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=description)
+def _parser(prog: str, description: str) -> Parser:
+    p = Parser(prog=prog, description=description)
     p.add_argument("--controller", choices=CONTROLLERS, default="baseline")
     p.add_argument("--policy", help="policy file (.pt), default policies/policy.pt")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0, help="0..4294967295")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     return p
+
+
+def record_format(name: str) -> str | None:
+    """The export format ``eval --record NAME`` writes (None: a session file)."""
+    low = name.lower()
+    for suffix, fmt in RECORD_FORMATS.items():
+        if low.endswith(suffix):
+            return fmt
+    raise CliError(f"--record: {name}: say the format with the name: .session.jsonl (a "
+                   f"session), .mcap, .bag or .csv")
+
+
+def _record_outputs(out: FsPath, fmt: str | None) -> list[FsPath]:
+    if fmt == "csv":
+        return [out, out.with_name(out.stem + ".meta.json")]
+    return [out]
 
 
 def eval_main(argv: list[str]) -> int:
@@ -83,24 +144,58 @@ def eval_main(argv: list[str]) -> int:
     p.add_argument("--height", type=_height, default="max", help="max, mid or metres")
     p.add_argument("--payload", choices=("S1", "S2"), default="S1")
     p.add_argument("--bumps", choices=tuple(BUMP_LAYOUTS), default="none")
-    p.add_argument("--record", help="write the session recording here")
+    p.add_argument("--record", help="record the run here: NAME.session.jsonl, or NAME.mcap, "
+                                    "NAME.bag, NAME.csv (exported when the run ends)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
+    # Every flag is checked before anything is created.
     try:
         path = Path.from_file(args.path)
     except PathError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    recorder = None
-    if args.record:
-        from app.session.recorder import Recorder
-
-        recorder = Recorder(args.record)
+        raise CliError(str(exc)) from None
     controller = make_controller(args.controller, path, args.policy)
-    result = run_episode(path, controller, args.payload, args.height, args.bumps, args.seed,
-                         recorder)
+    out = fmt = None
+    if args.record:
+        out = FsPath(args.record)
+        fmt = record_format(args.record)
+        inputs = [args.path] + ([args.policy] if args.policy else [])
+        for target in _record_outputs(out, fmt):
+            check_output(target, inputs=inputs, force=args.force, what="--record")
+    with terminate_on_signals():
+        result = _eval_recorded(path, controller, args, out, fmt)
     print_result(result, args.json)
     return 0
+
+
+def _eval_recorded(path: Path, controller: Controller, args, out: FsPath | None,
+                   fmt: str | None) -> dict:
+    if out is None:
+        return run_episode(path, controller, args.payload, args.height, args.bumps,
+                           args.seed)
+    try:
+        check_world(path)  # before a file is created for the recording
+    except OutsideWorld as exc:
+        raise SimulationFailed(f"{exc}; the simulation cannot run there") from None
+    from app.session.recorder import Recorder
+
+    if fmt is None:
+        os.close(open_output(out, force=args.force, what="--record"))
+        return run_episode(path, controller, args.payload, args.height, args.bumps,
+                           args.seed, Recorder(out, source="eval"))
+    from app.session.export import export_session
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".session.jsonl",
+                               dir=out.parent)
+    os.close(fd)
+    try:
+        try:
+            result = run_episode(path, controller, args.payload, args.height, args.bumps,
+                                 args.seed, Recorder(tmp, source="eval"))
+        finally:  # an interrupted run is exported as far as it went
+            export_session(tmp, fmt, out, force=args.force)
+    finally:
+        os.unlink(tmp)
+    return result
 
 
 def table_runs() -> list[dict]:
@@ -150,8 +245,7 @@ def table_main(argv: list[str]) -> int:
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     out = FsPath(args.out or f"table_{args.controller}.json")
-    if out.parent and not out.parent.exists():
-        raise ValueError(f"--out: folder {out.parent} does not exist")
+    check_output(out, force=args.force, what="--out")
     runs = table_runs()
     results = []
     for run in tqdm(runs, desc=f"table ({args.controller})", file=sys.stderr,
@@ -164,7 +258,9 @@ def table_main(argv: list[str]) -> int:
         results.append(r)
     md = markdown_table(results, args.controller)
     print(md)
-    out.write_text(json.dumps({"controller": args.controller, "seed": args.seed,
-                               "results": results}, indent=1))
+    fd = open_output(out, force=args.force, what="--out")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(json.dumps({"controller": args.controller, "seed": args.seed,
+                             "results": results}, indent=1))
     print(f"\nwrote {out}", file=sys.stderr)
     return 0

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.limits import PATH_MAX_GAP, PATH_MAX_LENGTH, PATH_MIN_LENGTH, WORLD_RADIUS
-from app.paths import Path, PathError
+from app.paths import MAX_PATH_POINTS, Path, PathError
 
 
 class OutsideWorld(PathError):
@@ -29,6 +29,34 @@ def check_world(path: Path) -> None:
         raise OutsideWorld(f"{path.source}: waypoint {i + 1} at ({x:.4g}, {y:.4g}) m is "
                            f"{r[i]:.3g} m from the origin; the simulated world is "
                            f"{WORLD_RADIUS:g} m around it (shift the path towards 0, 0)")
+
+
+def fill_gaps(path: Path, spacing: float = 0.1) -> tuple[Path, list[str]]:
+    """The same polyline with waypoints added where they are more than PATH_MAX_GAP apart
+    (every ``spacing`` metres along the segment), and a note saying so."""
+    pts = path.points
+    gaps = np.hypot(*np.diff(pts, axis=0).T)
+    if gaps.max() <= PATH_MAX_GAP:
+        return path, []
+    out = [pts[:1]]
+    for a, b, g in zip(pts[:-1], pts[1:], gaps, strict=True):
+        n = max(1, int(np.ceil(g / spacing))) if g > PATH_MAX_GAP else 1
+        t = np.arange(1, n + 1)[:, None] / n
+        out.append(a + t * (b - a))
+    filled = np.concatenate(out)
+    if len(filled) > MAX_PATH_POINTS:
+        raise PathError(f"{path.source}: waypoints up to {gaps.max():.2f} m apart and too "
+                        f"long to fill in ({len(filled)} points, limit {MAX_PATH_POINTS})")
+    note = (f"waypoints up to {gaps.max():.2f} m apart: filled in every {spacing:g} m "
+            f"along the same lines")
+    return Path(filled, path.source), [note]
+
+
+def prepare_user_path(path: Path) -> tuple[Path, list[str]]:
+    """:func:`fill_gaps` then :func:`check_user_path`: a path a user gave, ready to run."""
+    check_world(path)
+    filled, notes = fill_gaps(path)
+    return check_user_path(filled), notes
 
 
 def check_user_path(path: Path) -> Path:
@@ -50,4 +78,4 @@ def check_user_path(path: Path) -> Path:
     return path
 
 
-__all__ = ["OutsideWorld", "check_user_path", "check_world"]
+__all__ = ["OutsideWorld", "check_user_path", "check_world", "fill_gaps", "prepare_user_path"]

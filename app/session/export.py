@@ -16,7 +16,6 @@ damaged recording. A session that is still being recorded is refused.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -27,6 +26,9 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from app.cli import Parser
+from app.limits import SESSION_MAX_BYTES
+from app.safefiles import FileRefused, check_input, check_output
 from app.session import topics as T
 from app.session.format import (
     Session,
@@ -54,7 +56,10 @@ def default_output(session_file: str | os.PathLike, fmt: str, split: bool = Fals
     return stem.with_name(stem.name + EXTENSIONS[fmt])
 
 
-def _check_output(out: FsPath, session_file: FsPath) -> None:
+def _check_output(out: FsPath, session_file: FsPath, force: bool = True,
+                  folder: bool = False) -> None:
+    """Refuse an output that is not (or will not be) a regular file (a folder for
+    ``folder``), is the session itself, or exists without ``force``."""
     parent = out.parent
     if not parent.exists():
         raise ExportError(f"cannot write {out}: folder {parent} does not exist")
@@ -66,6 +71,16 @@ def _check_output(out: FsPath, session_file: FsPath) -> None:
         same = False
     if same or out.resolve() == session_file.resolve():
         raise ExportError(f"cannot write {out}: it is the session file itself")
+    if folder:
+        if out.exists() and not (out.is_dir() and not out.is_symlink()):
+            raise ExportError(f"cannot write {out}: exists and is not a folder")
+        if out.exists() and not force:
+            raise ExportError(f"cannot write {out}: exists already (--force writes into it)")
+        return
+    try:
+        check_output(out, inputs=[session_file], force=force, what="")
+    except FileRefused as exc:
+        raise ExportError(f"cannot write {exc}") from None
 
 
 class _Atomic:
@@ -87,6 +102,8 @@ class _Atomic:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             try:
+                if os.path.lexists(self.out) and not self.out.is_file():
+                    raise OSError(f"{self.out} is not a regular file any more")
                 os.chmod(self.tmp, 0o644)
                 os.replace(self.tmp, self.out)
                 return
@@ -307,26 +324,33 @@ def write_csv_split(s: Session, folder: FsPath) -> list[str]:
 
 # ------------------------------------------------------------------------------- driver
 def export_session(session_file: str | os.PathLike, fmt: str,
-                   out: str | os.PathLike | None = None, *, split: bool = False) -> dict:
+                   out: str | os.PathLike | None = None, *, split: bool = False,
+                   force: bool = True) -> dict:
     """Export one session; returns {"out": path, "messages"/"rows": ..., "warnings": [...]}.
 
+    Outputs are regular files only (never a device, a FIFO or the session); an existing
+    one is replaced only with ``force`` (the API's default; the CLI asks for ``--force``).
     Raises :class:`SessionError` (bad or busy session) or :class:`ExportError` (output)."""
     if fmt not in FORMATS:
         raise ValueError(f"--to: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     src = FsPath(session_file)
+    dest = FsPath(out) if out is not None else default_output(src, fmt, split)
+    try:
+        check_input(src, SESSION_MAX_BYTES)  # before anything opens it (a FIFO would hang)
+    except FileRefused as exc:
+        raise SessionError(str(exc).replace("file not found", "no such session file")
+                           ) from None
+    split_csv = fmt == "csv" and split
+    _check_output(dest, src, force, folder=split_csv)
+    meta = dest.with_name(dest.stem + ".meta.json")
+    if fmt == "csv" and not split:
+        _check_output(meta, src, force)
     ensure_not_recording(src)
     session = load_session(src)
-    dest = FsPath(out) if out is not None else default_output(src, fmt, split)
-    if fmt == "csv" and split:
-        if dest.exists() and not dest.is_dir():
-            raise ExportError(f"cannot write {dest}: exists and is not a folder")
-        _check_output(dest, src)
+    if split_csv:
         files = write_csv_split(session, dest)
         return {"out": str(dest), "files": files, "rows": len(session),
                 "warnings": session.warnings}
-    _check_output(dest, src)
-    if dest.is_dir():
-        raise ExportError(f"cannot write {dest}: it is a folder")
     result: dict = {"out": str(dest), "warnings": session.warnings}
     with _Atomic(dest) as tmp:
         if fmt == "mcap":
@@ -337,7 +361,6 @@ def export_session(session_file: str | os.PathLike, fmt: str,
             write_csv(session, tmp)
             result["rows"] = len(session)
     if fmt == "csv":
-        meta = dest.with_name(dest.stem + ".meta.json")
         with _Atomic(meta) as tmp:
             tmp.write_text(json.dumps(metadata(session, {dest.name: "one row per sample"}),
                                       indent=1, default=str))
@@ -354,8 +377,9 @@ def export_bytes(session_file: str | os.PathLike, fmt: str) -> tuple[bytes, str]
         return out.read_bytes(), out.name
 
 
+
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m app export",
         description="Export a recorded session (.session.jsonl) for a robot stack: MCAP with "
                     "ROS 2 messages, a ROS 1 bag, or CSV in the paper's logger layout. "
@@ -368,12 +392,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--split", action="store_true",
                    help="csv only: write the paper's folder of headerless files "
                         "(ego_pose.csv ... errors.csv, metadata.json) instead of one CSV")
+    p.add_argument("--force", action="store_true", help="replace an existing output")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     args = p.parse_args(argv)
     if args.split and args.to != "csv":
         raise ValueError("--split is for --to csv only")
     try:
-        result = export_session(args.session, args.to, args.out, split=args.split)
+        result = export_session(args.session, args.to, args.out, split=args.split,
+                                force=args.force)
     except SessionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

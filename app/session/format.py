@@ -28,6 +28,8 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from app.limits import SESSION_MAX_BYTES
+
 FORMAT = "diablo-pair-session"
 VERSION = 1
 SESSION_SUFFIX = ".session.jsonl"
@@ -202,18 +204,21 @@ def _scalar(value, key: str, where: str) -> float:
     return float(value)
 
 
-def load_session(file: str | os.PathLike) -> Session:
-    """Load a session file. A truncated last line (a crash) is skipped with a warning in
-    ``session.warnings``; any other damage raises :class:`SessionError`."""
+def load_session(file: str | os.PathLike, limit: int = SESSION_MAX_BYTES) -> Session:
+    """Load a session file (a regular file of at most ``limit`` bytes). A truncated last
+    line (a crash) is skipped with a warning in ``session.warnings``; any other damage
+    raises :class:`SessionError`."""
+    from app.safefiles import FileRefused, read_limited
+
     path = FsPath(file)
+    if not path.exists() and not path.is_symlink():
+        raise SessionError(f"{path}: no such session file")
+    if path.is_dir():
+        raise SessionError(f"{path}: is a folder, not a session file")
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise SessionError(f"{path}: no such session file") from None
-    except IsADirectoryError:
-        raise SessionError(f"{path}: is a folder, not a session file") from None
-    except OSError as exc:
-        raise SessionError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raw = read_limited(path, limit)
+    except FileRefused as exc:
+        raise SessionError(str(exc)) from None
     if not raw.strip(b"\x00 \t\r\n"):
         raise SessionError(f"{path}: empty file, not a session recording")
     lines = raw.split(b"\n")
@@ -346,7 +351,7 @@ def is_being_recorded(file: str | os.PathLike) -> bool:
     if _fcntl is None:
         return False
     try:
-        fd = os.open(file, os.O_RDONLY)
+        fd = os.open(file, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO must not hang this
     except OSError:
         return False
     try:

@@ -26,6 +26,7 @@ import collections
 import math
 import os
 import socket
+import stat
 import threading
 import time
 from dataclasses import asdict, is_dataclass
@@ -90,10 +91,15 @@ class Recorder:
             raise RecorderError(f"{self.file}: cannot record, folder {parent} does not exist")
         if self.file.is_dir():
             raise RecorderError(f"{self.file}: cannot record, it is a folder")
-        try:
-            fd = os.open(self.file, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        try:  # non-blocking: a FIFO without a reader fails here instead of hanging
+            fd = os.open(self.file, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NONBLOCK,
+                         0o644)
         except OSError as exc:
             raise RecorderError(f"{self.file}: cannot record ({exc.strerror or exc})") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):  # a device, a FIFO: never written to
+            os.close(fd)
+            raise RecorderError(f"{self.file}: cannot record, not a regular file")
+        os.set_blocking(fd, True)
         try:
             lock_for_recording(fd, self.file)
             os.ftruncate(fd, 0)

@@ -56,9 +56,10 @@ class Replay:
         self._event_t = np.array([e.t for e in self._events])
 
     @classmethod
-    def load(cls, file: str | os.PathLike) -> Replay:
-        """Load a session file (a truncated last line is skipped, see ``warnings``)."""
-        return cls(load_session(file))
+    def load(cls, file: str | os.PathLike, limit: int | None = None) -> Replay:
+        """Load a session file (a truncated last line is skipped, see ``warnings``), of at
+        most ``limit`` bytes (default: the `export` limit)."""
+        return cls(load_session(file) if limit is None else load_session(file, limit))
 
     # --------------------------------------------------------------------------- basics
     def __len__(self) -> int:

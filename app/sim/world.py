@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from app import geometry
+from app.limits import LIMITS, WORLD_RADIUS
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
@@ -49,8 +50,9 @@ def _float_list(value, n: int, name: str) -> list[float]:
 
 
 def _check_friction(value: float, name: str) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 3.0):
-        raise ValueError(f"{name}: friction must be in (0, 3], got {value!r}")
+    lo, hi = LIMITS[name].physical
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name}: friction must be in {lo:g}..{hi:g}, got {value!r}")
     return float(value)
 
 
@@ -459,10 +461,15 @@ class World:
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if not math.isfinite(v):
                 raise ValueError(f"{name}: must be finite, got {v!r}")
-        if not (math.isfinite(height) and 0.005 <= height <= 0.06):
-            raise ValueError(f"height: bump height must be in 0.005..0.06 m, got {height!r}")
-        if not (math.isfinite(length) and 0.05 <= length <= 5.0):
-            raise ValueError(f"length: bump length must be in 0.05..5 m, got {length!r}")
+        if math.hypot(x, y) > WORLD_RADIUS:
+            raise ValueError(f"x, y: a bump must be within {WORLD_RADIUS:g} m of the origin")
+        (h_lo, h_hi), (l_lo, l_hi) = LIMITS["bump_height"].physical, LIMITS["bump_length"].physical
+        if not (math.isfinite(height) and h_lo <= height <= h_hi):
+            raise ValueError(f"height: bump height must be in {h_lo:g}..{h_hi:g} m, "
+                             f"got {height!r}")
+        if not (math.isfinite(length) and l_lo <= length <= l_hi):
+            raise ValueError(f"length: bump length must be in {l_lo:g}..{l_hi:g} m, "
+                             f"got {length!r}")
         free = [i for i in range(scene.BUMP_POOL) if i not in self.bumps]
         if not free:
             raise ValueError(f"bumps: at most {scene.BUMP_POOL} bumps at a time")

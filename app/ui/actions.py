@@ -8,33 +8,50 @@ message for a notification); nothing changes then. Panels call these; so do the 
 
 from __future__ import annotations
 
-import math
+import re
 from pathlib import Path as FsPath
 
 import numpy as np
 
-from app.paths import MAX_PATH_BYTES, Path, PathError, parse_path_text, sanitize_path_name
+from app.limits import LIMITS, UPLOAD_MAX_BYTES, LimitError, choose
+from app.pathcheck import check_user_path, prepare_user_path
+from app.paths import Path, PathError, parse_path_text, sanitize_path_name
 from app.paths import save_path as _save_path
+from app.safefiles import safe_filename
 from app.ui.clients import ControlLock
 from app.ui.drawing import SPACINGS, PathDrawer
 from app.ui.runner import RunnerError, SimRunner
 
 RESULT_TIMEOUT = 5.0
+LISTED_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}\.csv$")  # what paths/ lists
+PAYLOADS = ("S1", "S2", "custom")
+ROBOTS = ("ego", "follower", "both")
 
 
 class UserError(ValueError):
     """Bad input from a client (one line)."""
 
 
-def _num(value, name: str, lo: float, hi: float) -> float:
-    """A finite float clamped to [lo, hi]."""
+def _num(value, key: str) -> float:
+    """A client value, finite and clamped to its range in the table of user limits."""
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name}: not a number ({value!r})") from None
-    if not math.isfinite(v):
-        raise UserError(f"{name}: not a finite number")
-    return min(max(v, lo), hi)
+        return LIMITS[key].clamp(value)
+    except LimitError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _choose(value, options, what: str) -> str:
+    try:
+        return choose(value, options, what)
+    except LimitError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _prepared(path: Path) -> tuple[Path, list[str]]:
+    try:
+        return prepare_user_path(path)
+    except PathError as exc:
+        raise UserError(str(exc)) from None
 
 
 class Actions:
@@ -47,6 +64,7 @@ class Actions:
         self.bump_height = 0.03
         self.place_bump_armed: int | None = None  # client whose next click places a bump
         self.paths_version = 0  # bumps when a path is saved (the panels refresh their list)
+        self.path_notes: list[str] = []  # what was done to the last loaded or uploaded path
 
     def _wait(self, fut):
         try:
@@ -58,16 +76,17 @@ class Actions:
     def take_control(self, cid: int) -> None:
         self.lock.take(cid)
 
-    def client_left(self, cid: int) -> None:
-        """A client disconnected: drop its drawing and its drive, release its lock."""
-        was_owner = self.lock.is_owner(cid)
+    def drop_drafts(self, cid: int | None) -> None:
+        """Drop the drawing and the armed bump click of ``cid`` (it lost control)."""
         if self.drawer.owner == cid:
             self.drawer.cancel()
         if self.place_bump_armed == cid:
             self.place_bump_armed = None
-        if was_owner:
-            self.runner.teleop_release()
-            self.runner.push_end()
+
+    def client_left(self, cid: int) -> None:
+        """A client disconnected: drop its drawing, release its lock (the hand-over ends
+        its drive, spring and replay: see :mod:`app.ui.handover`)."""
+        self.drop_drafts(cid)
         self.lock.disconnect(cid)
 
     # ------------------------------------------------------------------ run
@@ -93,15 +112,14 @@ class Actions:
 
     def set_speed(self, cid: int, speed) -> float:
         self.lock.check(cid)
-        v = _num(speed, "speed", 0.25, 4.0)
+        v = _num(speed, "speed")
         self._wait(self.runner.set_speed(v))
         return v
 
     # ------------------------------------------------------------------ manual drive
     def drive(self, cid: int, forward, turn, hold: bool = False) -> None:
         self.lock.check(cid)
-        f = _num(forward, "forward", -1.0, 1.0)
-        t = _num(turn, "turn", -1.0, 1.0)
+        f, t = _num(forward, "stick"), _num(turn, "stick")
         self.runner.teleop_drive(f, t, hold)  # no wait: key repeats must stay cheap
 
     def release(self, cid: int) -> None:
@@ -115,30 +133,34 @@ class Actions:
 
     def set_teleop_limits(self, cid: int, max_v=None, max_w=None) -> tuple:
         self.lock.check(cid)
-        v = None if max_v is None else _num(max_v, "max speed", 0.0, 0.5)
-        w = None if max_w is None else _num(max_w, "max turn rate", 0.0, 1.0)
+        v = None if max_v is None else _num(max_v, "max_v")
+        w = None if max_w is None else _num(max_w, "max_w")
         self._wait(self.runner.teleop_limits(v, w))
         return v, w
 
     def set_follower(self, cid: int, mode: str | None = None, relative=None) -> None:
         self.lock.check(cid)
         rel = None
+        if mode is not None:
+            mode = _choose(mode, ("formation", "relative"), "follower")
         if relative is not None:
-            vals = list(relative)
+            vals = list(relative) if isinstance(relative, list | tuple) else []
             if len(vals) != 3:
                 raise UserError("relative twist: need 3 numbers")
-            rel = (_num(vals[0], "v_fx", -0.5, 0.5), _num(vals[1], "v_fy", -0.5, 0.5),
-                   _num(vals[2], "w_f", -1.0, 1.0))
+            rel = tuple(_num(v, k) for v, k in zip(vals, ("v_fx", "v_fy", "w_f"), strict=True))
         self._wait(self.runner.teleop_follower(mode, rel))
 
     # ------------------------------------------------------------------ mouse spring
     def push_start(self, cid: int, body: str, point) -> None:
         self.lock.check(cid)
-        self.runner.push_start(body, [_num(v, "point", -1e3, 1e3) for v in point])
+        body = _choose(body, ("payload", "ego", "follower"), "push")
+        self.runner.push_start(body, [_num(v, "coordinate") for v in list(point)[:3]])
 
     def push_move(self, cid: int, target) -> None:
         if self.lock.is_owner(cid):
-            t = [_num(v, "target", -1e3, 1e3) for v in target]
+            t = [_num(v, "coordinate") for v in list(target)[:3]]
+            if len(t) != 3:
+                raise UserError("push: need a 3D point")
             t[2] = max(t[2], 0.0)
             self.runner.push_move(t)
 
@@ -148,31 +170,35 @@ class Actions:
 
     # ------------------------------------------------------------------ paths
     def list_paths(self) -> list[str]:
+        """The path files in paths/ a client may pick: plain names of regular files (no
+        links, no odd characters)."""
         try:
-            return sorted(p.name for p in self.paths_dir.glob("*.csv") if p.is_file())
+            return sorted(p.name for p in self.paths_dir.glob("*.csv")
+                          if LISTED_NAME.match(p.name) and p.is_file() and not p.is_symlink())
         except OSError:
             return []
 
     def load_path(self, cid: int, name: str) -> Path:
         self.lock.check(cid)
-        name = str(name)
-        if name not in self.list_paths():  # only files listed in paths/, no traversal
-            raise UserError(f"{name}: no such path in {self.paths_dir}/")
+        name = _choose(name, self.list_paths(), f"path file in {self.paths_dir.name}/")
         try:
-            path = Path.from_file(self.paths_dir / name)
+            path = Path(Path.from_file(self.paths_dir / name).points, name)
         except PathError as exc:
-            raise UserError(str(exc)) from None
+            raise UserError(str(exc).replace(str(self.paths_dir / name), name)) from None
+        path, self.path_notes = _prepared(path)
         self._wait(self.runner.set_path(path))
         return path
 
     def upload_path(self, cid: int, filename: str, content: bytes) -> Path:
+        """A CSV the browser uploaded (its size was bounded while it streamed in, see
+        :mod:`app.ui.inbound`); its name is reduced to a harmless one."""
         self.lock.check(cid)
-        name = FsPath(str(filename or "upload.csv")).name[:80] or "upload.csv"
+        name = safe_filename(filename)
         if not isinstance(content, bytes | bytearray):
             raise UserError(f"{name}: not a file")
-        if len(content) > MAX_PATH_BYTES:
+        if len(content) > UPLOAD_MAX_BYTES:
             raise UserError(f"{name}: file is too large ({len(content)} bytes, "
-                            f"limit {MAX_PATH_BYTES})")
+                            f"limit {UPLOAD_MAX_BYTES})")
         try:
             text = bytes(content).decode("utf-8-sig")
         except UnicodeDecodeError:
@@ -181,6 +207,7 @@ class Actions:
             path = Path(parse_path_text(text, name), name)
         except PathError as exc:
             raise UserError(str(exc)) from None
+        path, self.path_notes = _prepared(path)
         self._wait(self.runner.set_path(path))
         return path
 
@@ -234,14 +261,16 @@ class Actions:
         self.drawer.cancel()
 
     def draw_finish(self, cid: int, spacing_label: str = "dense (0.005 m)") -> Path:
+        """Smooth the drawing into the path (what the smoother did is in
+        ``drawer.notes``); a path that breaks the bounds is refused, the drawing kept."""
         self.lock.check(cid)
         if not self.drawer.active:
             raise UserError("drawing: press Draw first")
-        spacing = SPACINGS.get(spacing_label)
+        spacing = SPACINGS.get(spacing_label) if isinstance(spacing_label, str) else None
         if spacing is None:
             raise UserError(f"spacing: expected one of {', '.join(SPACINGS)}")
         try:
-            path = self.drawer.finish(spacing, "drawn path")
+            path = self.drawer.finish(spacing, "drawn path", check=check_user_path)
         except (PathError, ValueError) as exc:
             raise UserError(str(exc)) from None
         self._wait(self.runner.set_path(path))
@@ -250,7 +279,10 @@ class Actions:
     # ------------------------------------------------------------------ disturbances
     def set_bump_height(self, cid: int, height_cm) -> float:
         self.lock.check(cid)
-        self.bump_height = _num(height_cm, "bump height", 1.0, 5.0) / 100.0
+        try:
+            self.bump_height = LIMITS["bump_height"].clamp_shown(height_cm)
+        except LimitError as exc:
+            raise UserError(str(exc)) from None
         return self.bump_height
 
     def bump_ahead(self, cid: int, distance: float = 1.5) -> int:
@@ -289,36 +321,34 @@ class Actions:
 
     def set_ground_friction(self, cid: int, mu) -> float:
         self.lock.check(cid)
-        v = _num(mu, "ground friction", 0.05, 2.0)
+        v = _num(mu, "ground_friction")
         self._wait(self.runner.set_ground_friction(v))
         return v
 
     def set_payload_friction(self, cid: int, mu) -> float:
         self.lock.check(cid)
-        v = _num(mu, "payload friction", 0.05, 2.0)
+        v = _num(mu, "payload_friction")
         self._wait(self.runner.set_payload_friction(v))
         return v
 
     def set_payload(self, cid: int, name: str, size=None, mass=None) -> None:
         self.lock.check(cid)
+        name = _choose(name, PAYLOADS, "payload")
         if name in ("S1", "S2"):
             self._wait(self.runner.set_payload(name))
             return
-        if name != "custom":
-            raise UserError(f"payload: expected S1, S2 or custom, got {name!r}")
-        vals = list(size if size is not None else ())
+        vals = list(size) if isinstance(size, list | tuple) else []
         if len(vals) != 3:
             raise UserError("payload size: need 3 numbers (x, y, z)")
-        sz = (_num(vals[0], "payload length", 0.1, 3.0), _num(vals[1], "payload width", 0.02, 1.0),
-              _num(vals[2], "payload height", 0.01, 0.5))
-        m = _num(mass, "payload mass", 0.1, 20.0)
+        sz = tuple(_num(v, k) for v, k in zip(
+            vals, ("payload_length", "payload_width", "payload_height"), strict=True))
+        m = _num(mass, "payload_mass")
         self._wait(self.runner.set_payload(None, size=sz, mass=m))
 
     def set_leg_height(self, cid: int, height, robot: str = "both") -> None:
         self.lock.check(cid)
-        if robot not in ("ego", "follower", "both"):
-            raise UserError(f"robot: expected ego, follower or both, got {robot!r}")
-        h = height if height in ("max", "mid") else _num(height, "leg height", 0.14, 0.27)
+        robot = _choose(robot, ROBOTS, "robot")
+        h = height if height in ("max", "mid") else _num(height, "leg_height")
         self._wait(self.runner.set_leg_height(h, robot))
 
     def set_noise(self, cid: int, on: bool) -> None:

@@ -1,8 +1,9 @@
 """The multi-client control lock: everyone watches the same world, one client drives.
 
-The first client to connect gets control; any client can take it ("Take control"); a
-client that leaves releases it, and it passes to the longest-connected remaining client.
-Every action checks :meth:`ControlLock.check` on the server, whatever the browser shows.
+The first client allowed to drive gets control; any such client can take it ("Take
+control"); a client that leaves releases it, and it passes to the longest-connected
+remaining client that may drive. Clients connected with a viewer link never get it. Every
+action checks :meth:`ControlLock.check` on the server, whatever the browser shows.
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ class ControlLock:
         self._lock = threading.Lock()
         self._owner: int | None = None
         self._clients: list[int] = []  # in connection order
+        self._drivers: set[int] = set()  # the clients that may take control
         self._listeners: list[Callable[[int | None], None]] = []
+        self._handover: list[Callable[[int | None, int | None], None]] = []
 
     @property
     def owner(self) -> int | None:
@@ -35,18 +38,32 @@ class ControlLock:
         """``fn(owner)`` after every change of owner (called outside the lock)."""
         self._listeners.append(fn)
 
-    def _notify(self, before: int | None) -> None:
-        if self._owner != before:
-            for fn in list(self._listeners):
-                fn(self._owner)
+    def on_handover(self, fn: Callable[[int | None, int | None], None]) -> None:
+        """``fn(new_owner, old_owner)`` after every change of owner, before the
+        :meth:`on_change` listeners (the old owner's drive, spring... end there)."""
+        self._handover.append(fn)
 
-    def connect(self, client_id: int) -> bool:
-        """Register a client; it gets control if nobody has it. Returns whether it has."""
+    def _notify(self, before: int | None) -> None:
+        after = self._owner
+        if after != before:
+            for fn in list(self._handover):
+                fn(after, before)
+            for fn in list(self._listeners):
+                fn(after)
+
+    def may_drive(self, client_id: int | None) -> bool:
+        return client_id in self._drivers
+
+    def connect(self, client_id: int, may_drive: bool = True) -> bool:
+        """Register a client; one that may drive gets control if nobody has it. Returns
+        whether it has control."""
         with self._lock:
             before = self._owner
             if client_id not in self._clients:
                 self._clients.append(client_id)
-            if self._owner is None:
+            if may_drive:
+                self._drivers.add(client_id)
+            if self._owner is None and may_drive:
                 self._owner = client_id
         self._notify(before)
         return self._owner == client_id
@@ -56,14 +73,18 @@ class ControlLock:
             before = self._owner
             if client_id in self._clients:
                 self._clients.remove(client_id)
+            self._drivers.discard(client_id)
             if self._owner == client_id:
-                self._owner = self._clients[0] if self._clients else None
+                self._owner = next((c for c in self._clients if c in self._drivers), None)
         self._notify(before)
 
     def take(self, client_id: int) -> None:
         with self._lock:
             if client_id not in self._clients:
                 raise NotInControl(f"client {client_id} is not connected")
+            if client_id not in self._drivers:
+                raise NotInControl("this link is for watching only: a driver link is needed "
+                                   "to take control")
             before = self._owner
             self._owner = client_id
         self._notify(before)

@@ -2,8 +2,10 @@
 
 A :class:`PathDrawer` holds one draft at a time (the controlling client's). ``finish``
 turns the clicked corners into a path the robots can follow: corners rounded to a minimum
-turn radius (:func:`app.paths.smooth_polyline`) and sampled densely (0.005 m, like the
-paper's variable-curvature paths) or sparsely (0.1 m, like its constant-curvature ones).
+turn radius (:func:`app.smoothing.smooth_path`: a turn too tight for it is kept as a loop
+around the clicked corner, never dropped, and ``notes`` says so) and sampled densely
+(0.005 m, like the paper's variable-curvature paths) or sparsely (0.1 m, like its
+constant-curvature ones).
 Thread-safe: clicks and buttons arrive on viser's callback threads.
 """
 
@@ -11,13 +13,15 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 
 import numpy as np
 
-from app.paths import Path, PathError, smooth_polyline
+from app.limits import MIN_TURN_RADIUS
+from app.paths import Path, PathError
+from app.smoothing import smooth_path, smooth_polyline
 
 SPACINGS = {"dense (0.005 m)": 0.005, "sparse (0.1 m)": 0.1}
-MIN_TURN_RADIUS = 0.8  # m
 MAX_DRAFT_POINTS = 200
 MAX_REACH = 50.0  # m from the origin: clicks near the horizon are refused
 
@@ -47,6 +51,7 @@ class PathDrawer:
         self.owner: int | None = None
         self.points: list[tuple[float, float]] = []
         self.version = 0  # bumps on every change, for the scene's preview
+        self.notes: list[str] = []  # what smoothing did to the last finished drawing
 
     def _changed(self) -> None:
         self.version += 1
@@ -111,15 +116,19 @@ class PathDrawer:
         except (PathError, ValueError):
             return None
 
-    def finish(self, spacing: float, name: str = "drawn") -> Path:
-        """Smooth and sample the draft into a :class:`Path`; the draft ends on success and
-        is kept on failure (a PathError says why)."""
+    def finish(self, spacing: float, name: str = "drawn",
+               check: Callable[[Path], Path] | None = None) -> Path:
+        """Smooth and sample the draft into a :class:`Path` (``check`` may refuse it); the
+        draft ends on success and is kept on failure (a PathError says why)."""
         pts = self.draft()
         if len(pts) < 2:
             raise PathError(f"drawing: need at least two points, got {len(pts)}")
         if not (isinstance(spacing, float) and spacing > 0):
             raise PathError(f"drawing: bad spacing {spacing!r}")
-        smooth = smooth_polyline(pts, MIN_TURN_RADIUS, spacing, source=name)
-        path = Path(smooth, name)
+        smooth = smooth_path(pts, MIN_TURN_RADIUS, spacing, source=name)
+        path = Path(smooth.points, name)
+        if check is not None:
+            check(path)
+        self.notes = smooth.notes
         self.cancel()
         return path

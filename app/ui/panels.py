@@ -2,9 +2,13 @@
 
 Every callback goes through :class:`~app.ui.actions.Actions`, which checks on the server
 that the client holds the control lock: a client without it sees its controls disabled,
-and anything it sends anyway is refused and its widget put back. Widgets follow the shared
-state through :meth:`ClientPanel.sync` (called by the UI thread), which writes a value only
-when the simulation's value changed, so it never fights a user mid-drag.
+and anything it sends anyway is refused and its widget put back. Button and dropdown values
+are checked against the panel's own choices (the browser can send any value), slider
+ranges come from the one table of user limits (:mod:`app.limits`), and every piece of text
+that did not come from this code is escaped before it reaches Markdown
+(:func:`app.ui.text.md`). Widgets follow the shared state through :meth:`ClientPanel.sync`
+(called by the UI thread), which writes a value only when the simulation's value changed,
+so it never fights a user mid-drag.
 """
 
 from __future__ import annotations
@@ -18,11 +22,13 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.model import dimensions as D
+from app.limits import LIMITS, LimitError, choose
+from app.ui.access import DRIVER
 from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
 from app.ui.clients import NotInControl
 from app.ui.drawing import SPACINGS
 from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
+from app.ui.text import md, plain
 
 PLOT_SECONDS = 30.0
 PLOT_POINTS = 300
@@ -43,6 +49,17 @@ PAD = {"↖": (1.0, 0.6), "▲": (1.0, 0.0), "↗": (1.0, -0.6),
 RUN_BUTTONS = ("Play", "Pause", "Step", "Reset")
 FOLLOWER_LABELS = {"formation": "keep formation", "relative": "own relative twist"}
 HANDLE_RANGE = 0.4  # m of drag for a full stick
+SCALES = {"25%": 0.25, "50%": 0.5, "100%": 1.0}
+DRAW_BUTTONS = ("Finish", "Undo", "Clear", "Cancel")
+BUMP_BUTTONS = ("On path ahead", "At next click")
+REMOVE_BUTTONS = ("Remove", "Clear all")
+LEG_BUTTONS = ("max 0.27", "mid 0.14")
+
+
+def _slider(gui, label: str, key: str, **kw):
+    """A slider over the user range of ``LIMITS[key]`` (in its display units)."""
+    lo, hi, step, default = LIMITS[key].shown
+    return gui.add_slider(label, lo, hi, step, kw.pop("initial", default), **kw)
 
 
 def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
@@ -52,11 +69,14 @@ def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
 class ClientPanel:
     """The controls and read-outs of one client."""
 
-    def __init__(self, client: viser.ClientHandle, actions: Actions, app: Any = None):
+    def __init__(self, client: viser.ClientHandle, actions: Actions, app: Any = None,
+                 role: str = DRIVER):
         self.client = client
         self.cid = client.client_id
         self.actions = actions
         self.app = app
+        self.role = role  # "driver" (may take control) or "viewer" (watch only)
+        self._inherited = ""
         self._written: dict[str, Any] = {}
         self._controls: list[Any] = []  # disabled unless this client has control
         self._last_notify = 0.0
@@ -82,10 +102,18 @@ class ClientPanel:
         return handle
 
     def notify(self, title: str, body: str, color: str = "red") -> None:
+        """A notification (plain text in the browser: one line, bounded)."""
         try:
-            self.client.add_notification(title, body, color=color, auto_close_seconds=5.0)
+            self.client.add_notification(plain(title, 60), plain(body, 300), color=color,
+                                         auto_close_seconds=5.0)
         except Exception:  # the client may be gone
             pass
+
+    def inherit(self, text: str) -> None:
+        """This client just got control: say what state it takes over."""
+        self._inherited = text
+        self._written.pop("lock_md", None)
+        self.notify("You have control", f"You took over: {text}", color="green")
 
     def _guard(self, fn: Callable[..., Any], keys: tuple[str, ...] = ()) -> Callable:
         """Wrap a callback: ignore server-side writes, refuse non-owners, report errors;
@@ -103,7 +131,7 @@ class ClientPanel:
                     self._last_notify = now
                     self.notify("Watching only", str(exc), color="yellow")
                 self._revert(keys)
-            except (UserError, ValueError) as exc:
+            except (UserError, LimitError, ValueError) as exc:
                 self.notify("Not done", str(exc))
                 self._revert(keys)
             except Exception as exc:  # never let a callback take the app down
@@ -134,8 +162,8 @@ class ClientPanel:
         with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
             self.run_group = self._ctl(gui.add_button_group("Run", RUN_BUTTONS))
             self.run_group.on_click(self._guard(self._on_run))
-            self.speed = self._ctl(gui.add_slider(
-                "Speed (x real time)", 0.25, 4.0, 0.25, 1.0,
+            self.speed = self._ctl(_slider(
+                gui, "Speed (x real time)", "speed",
                 marks=((0.25, "¼"), (1.0, "1"), (2.0, "2"), (4.0, "4"))))
             self.speed.on_update(self._guard(
                 lambda cid, e: a.set_speed(cid, e.target.value), ("speed",)))
@@ -169,22 +197,22 @@ class ClientPanel:
             self.pad2 = self._ctl(gui.add_button_group(" ", ("◀", "▼", "▶")))
             for pad in (self.pad1, self.pad2):
                 pad.on_click(self._guard(self._on_pad))
-            self.max_v = self._ctl(gui.add_slider("Max speed (m/s)", 0.05, 0.5, 0.05, 0.3))
-            self.max_w = self._ctl(gui.add_slider("Max turn (rad/s)", 0.1, 1.0, 0.05, 0.6))
+            self.max_v = self._ctl(_slider(gui, "Max speed (m/s)", "max_v"))
+            self.max_w = self._ctl(_slider(gui, "Max turn (rad/s)", "max_w"))
             self.max_v.on_update(self._guard(
                 lambda cid, e: a.set_teleop_limits(cid, max_v=e.target.value), ("max_v",)))
             self.max_w.on_update(self._guard(
                 lambda cid, e: a.set_teleop_limits(cid, max_w=e.target.value), ("max_w",)))
-            self.scale = self._ctl(gui.add_button_group("Speed steps", ("25%", "50%", "100%")))
+            self.scale = self._ctl(gui.add_button_group("Speed steps", tuple(SCALES)))
             self.scale.on_click(self._guard(self._on_scale))
             self.follower_mode = self._ctl(gui.add_dropdown(
                 "Follower", tuple(FOLLOWER_LABELS.values()),
                 initial_value=FOLLOWER_LABELS["formation"]))
             self.follower_mode.on_update(self._guard(self._on_follower_mode, ("follower_mode",)))
             self.rel = [
-                self._ctl(gui.add_slider("Follower v_fx (m/s)", -0.5, 0.5, 0.05, 0.0)),
-                self._ctl(gui.add_slider("Follower v_fy (m/s)", -0.5, 0.5, 0.05, 0.0)),
-                self._ctl(gui.add_slider("Follower w_f (rad/s)", -1.0, 1.0, 0.05, 0.0)),
+                self._ctl(_slider(gui, "Follower v_fx (m/s)", "v_fx")),
+                self._ctl(_slider(gui, "Follower v_fy (m/s)", "v_fy")),
+                self._ctl(_slider(gui, "Follower w_f (rad/s)", "w_f")),
             ]
             for s in self.rel:
                 s.on_update(self._guard(self._on_relative, ("rel0", "rel1", "rel2")))
@@ -204,8 +232,7 @@ class ClientPanel:
             gui.add_markdown("**Draw** (click the ground to add corners)")
             self.draw_btn = self._ctl(gui.add_button("Draw", icon=viser.Icon.PENCIL))
             self.draw_btn.on_click(self._guard(lambda cid, e: self._draw_start(cid)))
-            self.draw_group = self._ctl(gui.add_button_group(
-                "Drawing", ("Finish", "Undo", "Clear", "Cancel")))
+            self.draw_group = self._ctl(gui.add_button_group("Drawing", DRAW_BUTTONS))
             self.draw_group.on_click(self._guard(self._on_draw))
             self.spacing = self._ctl(gui.add_dropdown("Waypoints", tuple(SPACINGS)))
             self.draw_md = gui.add_markdown("")
@@ -214,36 +241,34 @@ class ClientPanel:
             self.save_btn.on_click(self._guard(self._on_save))
 
         with tabs.add_tab("Disturb", viser.Icon.BOLT):
-            self.bump_h = self._ctl(gui.add_slider("Bump height (cm)", 1.0, 5.0, 0.5, 3.0))
+            self.bump_h = self._ctl(_slider(gui, "Bump height (cm)", "bump_height"))
             self.bump_h.on_update(self._guard(
                 lambda cid, e: a.set_bump_height(cid, e.target.value), ("bump_h",)))
-            self.bump_group = self._ctl(gui.add_button_group(
-                "Add bump", ("On path ahead", "At next click")))
+            self.bump_group = self._ctl(gui.add_button_group("Add bump", BUMP_BUTTONS))
             self.bump_group.on_click(self._guard(self._on_bump))
             self.bump_dd = self._ctl(gui.add_dropdown("Bumps", ("(none)",)))
-            self.bump_rm = self._ctl(gui.add_button_group("Remove", ("Remove", "Clear all")))
+            self.bump_rm = self._ctl(gui.add_button_group("Remove", REMOVE_BUTTONS))
             self.bump_rm.on_click(self._guard(self._on_bump_remove))
-            self.ground_mu = self._ctl(gui.add_slider("Ground friction", 0.05, 2.0, 0.05, 0.8))
+            self.ground_mu = self._ctl(_slider(gui, "Ground friction", "ground_friction"))
             self.ground_mu.on_update(self._guard(
                 lambda cid, e: a.set_ground_friction(cid, e.target.value), ("ground_mu",)))
-            self.payload_mu = self._ctl(gui.add_slider("Payload friction", 0.05, 2.0, 0.05, 0.6))
+            self.payload_mu = self._ctl(_slider(gui, "Payload friction", "payload_friction"))
             self.payload_mu.on_update(self._guard(
                 lambda cid, e: a.set_payload_friction(cid, e.target.value), ("payload_mu",)))
             self.payload_dd = self._ctl(gui.add_dropdown("Payload", ("S1", "S2", "custom")))
+            dims = [LIMITS[k] for k in ("payload_length", "payload_width", "payload_height")]
             self.payload_size = self._ctl(gui.add_vector3(
-                "Size (m)", (1.75, 0.14, 0.06), min=(0.1, 0.02, 0.01), max=(3.0, 1.0, 0.5),
-                step=0.01))
-            self.payload_mass = self._ctl(gui.add_number("Mass (kg)", 1.8, min=0.1, max=20.0,
-                                                         step=0.05))
+                "Size (m)", tuple(d.default for d in dims), min=tuple(d.lo for d in dims),
+                max=tuple(d.hi for d in dims), step=0.01))
+            m = LIMITS["payload_mass"]
+            self.payload_mass = self._ctl(gui.add_number("Mass (kg)", m.default, min=m.lo,
+                                                         max=m.hi, step=m.step))
             self.payload_btn = self._ctl(gui.add_button("Apply payload"))
             self.payload_btn.on_click(self._guard(self._on_payload, ("payload",)))
-            self.leg_both = self._ctl(gui.add_button_group("Leg height, both",
-                                                           ("max 0.27", "mid 0.14")))
+            self.leg_both = self._ctl(gui.add_button_group("Leg height, both", LEG_BUTTONS))
             self.leg_both.on_click(self._guard(self._on_leg_both))
-            self.leg_ego = self._ctl(gui.add_slider("Ego leg (m)", D.LEG_RANGE[0],
-                                                    D.LEG_RANGE[1], 0.01, D.LEG_MAX))
-            self.leg_fol = self._ctl(gui.add_slider("Follower leg (m)", D.LEG_RANGE[0],
-                                                    D.LEG_RANGE[1], 0.01, D.LEG_MAX))
+            self.leg_ego = self._ctl(_slider(gui, "Ego leg (m)", "leg_height"))
+            self.leg_fol = self._ctl(_slider(gui, "Follower leg (m)", "leg_height"))
             self.leg_ego.on_update(self._guard(
                 lambda cid, e: a.set_leg_height(cid, e.target.value, "ego"), ("leg_ego",)))
             self.leg_fol.on_update(self._guard(
@@ -280,12 +305,18 @@ class ClientPanel:
 
         def on_open() -> None:  # a replay takes over the shared scene: drivers only
             self.actions.lock.check(self.cid)
-            app.pause_live_scene()
+            app.pause_live_scene(self.cid, close=lambda: self.replay.close())
+
+        def may_download() -> None:  # exports cost CPU: driver links only
+            if self.role != DRIVER:
+                raise NotInControl("downloads need a driver link")
 
         self.replay = ReplayPanel(gui, sessions_dir=app.sessions_dir,
                                   template=lambda: self.actions.runner.snapshot,
-                                  show=app.show_snapshot, on_open=on_open,
-                                  on_close=app.resume_live_scene)
+                                  show=lambda snap: app.show_snapshot(snap, self.cid),
+                                  on_open=on_open,
+                                  on_close=lambda: app.resume_live_scene(self.cid),
+                                  may_download=may_download)
 
     def _build_metrics(self, gui) -> None:
         panel = gui.add_panel()
@@ -330,21 +361,20 @@ class ClientPanel:
 
     def _on_run(self, cid: int, event) -> None:
         a = self.actions
-        v = event.target.value
+        v = choose(event.target.value, RUN_BUTTONS, "run")
         {"Play": a.play, "Pause": a.pause, "Step": a.step, "Reset": a.reset}[v](cid)
 
     def _on_pad(self, cid: int, event) -> None:
-        f, t = PAD[event.target.value]
+        f, t = PAD[choose(event.target.value, PAD, "pad")]
         self._drive(cid, f, t)
 
     def _on_scale(self, cid: int, event) -> None:
-        k = {"25%": 0.25, "50%": 0.5, "100%": 1.0}[event.target.value]
+        k = SCALES[choose(event.target.value, SCALES, "speed steps")]
         self.actions.set_teleop_limits(cid, 0.5 * k, 1.0 * k)
 
     def _on_follower_mode(self, cid: int, event) -> None:
-        mode = {v: k for k, v in FOLLOWER_LABELS.items()}.get(event.target.value)
-        if mode is None:
-            raise UserError(f"follower: unknown mode {event.target.value!r}")
+        label = choose(event.target.value, FOLLOWER_LABELS.values(), "follower")
+        mode = {v: k for k, v in FOLLOWER_LABELS.items()}[label]
         self.actions.set_follower(cid, mode=mode)
 
     def _on_relative(self, cid: int, event) -> None:
@@ -352,9 +382,13 @@ class ClientPanel:
 
     def _on_upload(self, cid: int, event) -> None:
         f = event.target.value
-        path = self.actions.upload_path(cid, f.name, f.content)
+        if not hasattr(f, "content"):
+            raise UserError("upload: not a file")
+        path = self.actions.upload_path(cid, getattr(f, "name", ""), f.content)
+        notes = self.actions.path_notes
         self.notify("Path loaded", f"{path.source}: {len(path)} waypoints, "
-                    f"{path.length:.2f} m", color="green")
+                    f"{path.length:.2f} m" + (f" ({'; '.join(notes)})" if notes else ""),
+                    color="green")
 
     def _draw_start(self, cid: int) -> None:
         self.actions.draw_start(cid)
@@ -364,11 +398,14 @@ class ClientPanel:
 
     def _on_draw(self, cid: int, event) -> None:
         a = self.actions
-        v = event.target.value
+        v = choose(event.target.value, DRAW_BUTTONS, "drawing")
         if v == "Finish":
             path = a.draw_finish(cid, self.spacing.value)
-            self.notify("Path ready", f"{len(path)} waypoints, {path.length:.2f} m: press Play",
-                        color="green")
+            notes = a.drawer.notes
+            self.notify("Path ready" if not notes else "Path ready (turns kept)",
+                        f"{len(path)} waypoints, {path.length:.2f} m: press Play"
+                        + (f". {'; '.join(notes)}" if notes else ""),
+                        color="green" if not notes else "yellow")
         elif v == "Undo":
             a.draw_undo(cid)
         elif v == "Clear":
@@ -381,7 +418,7 @@ class ClientPanel:
         self.notify("Saved", str(target), color="green")
 
     def _on_bump(self, cid: int, event) -> None:
-        if event.target.value == "On path ahead":
+        if choose(event.target.value, BUMP_BUTTONS, "add bump") == "On path ahead":
             self.actions.bump_ahead(cid)
         else:
             self.actions.arm_bump_click(cid)
@@ -390,18 +427,20 @@ class ClientPanel:
             self.notify("Click the ground", "the bump goes where you click", color="blue")
 
     def _on_bump_remove(self, cid: int, event) -> None:
-        if event.target.value == "Clear all":
+        if choose(event.target.value, REMOVE_BUTTONS, "remove") == "Clear all":
             self.actions.clear_bumps(cid)
         else:
-            self.actions.remove_bump(cid, bump_id_from_label(self.bump_dd.value))
+            label = choose(self.bump_dd.value, bumps_for_dropdown(
+                self.actions.runner.snapshot.bumps), "bump")
+            self.actions.remove_bump(cid, bump_id_from_label(label))
 
     def _on_payload(self, cid: int, event) -> None:
         self.actions.set_payload(cid, self.payload_dd.value, self.payload_size.value,
                                  self.payload_mass.value)
 
     def _on_leg_both(self, cid: int, event) -> None:
-        self.actions.set_leg_height(cid, "max" if event.target.value.startswith("max")
-                                    else "mid", "both")
+        v = choose(event.target.value, LEG_BUTTONS, "leg height")
+        self.actions.set_leg_height(cid, "max" if v.startswith("max") else "mid", "both")
 
     def _on_follow(self, event) -> None:
         self._follow = bool(self.follow.value)
@@ -465,10 +504,15 @@ class ClientPanel:
                     h.visible = is_owner  # viser cannot disable a button group
                 else:
                     h.disabled = not is_owner
-            self.take_btn.visible = not is_owner
+            self.take_btn.visible = not is_owner and self.role == DRIVER
             self._owner_state = is_owner
+            if not is_owner:
+                self._inherited = ""
         if is_owner:
-            text = "**You have control.**"
+            text = "**You have control.**" + (f"  \nYou took over: {md(self._inherited, 300)}"
+                                              if self._inherited else "")
+        elif self.role != DRIVER:
+            text = "**Watching** (a view-only link: you cannot take control)."
         elif owner is not None:
             text = f"**Watching.** Client {owner} has control: press *Take control* to drive."
         else:
@@ -531,29 +575,31 @@ class ClientPanel:
         if self._policy_error != snap.policy_error:
             self._policy_error = snap.policy_error
             self.policy_md.content = (
-                f"Policy unavailable: {snap.policy_error}" if snap.policy_error
-                else f"Policy: `{snap.policy_source}`")
+                f"Policy unavailable: {md(snap.policy_error)}" if snap.policy_error
+                else f"Policy: {md(snap.policy_source)}")
         policy_off = snap.policy_error is not None or not self._owner_state
         if self._written.get("policy_off") != policy_off:
             self._written["policy_off"] = policy_off
             self.mode_btns["policy"].disabled = policy_off
-            self.mode_btns["policy"].hint = (f"Unavailable: {snap.policy_error}"
+            self.mode_btns["policy"].hint = (f"Unavailable: {plain(snap.policy_error)}"
                                              if snap.policy_error else "The trained PPO policy")
         self._text(snap)
 
     def _text(self, snap: Snapshot) -> None:
         state = "running" if snap.running else "paused"
-        reason = f" — {snap.pause_reason}" if (not snap.running and snap.pause_reason) else ""
-        label = MODE_LABELS.get(snap.mode, snap.mode.title())
+        reason = (f" — {md(snap.pause_reason)}" if (not snap.running and snap.pause_reason)
+                  else "")
+        label = md(MODE_LABELS.get(snap.mode, snap.mode.title()))
         status = f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{reason}"
         if snap.message and snap.running:
-            status += f"  \n{snap.message}"
+            status += f"  \n{md(snap.message)}"
         if self._written.get("status") != status:
             self._written["status"] = status
             self.status_md.content = status
         rec = getattr(self.app, "recorder", None)
         if rec is not None and hasattr(self, "rec_md"):
-            text = f"Recording every run to **{rec.file.name}** ({rec.written_samples} samples)"
+            text = (f"Recording every run to **{md(rec.file.name)}** "
+                    f"({rec.written_samples} samples)")
             if self._written.get("rec") != text:
                 self._written["rec"] = text
                 self.rec_md.content = text
@@ -590,7 +636,7 @@ class ClientPanel:
             self._written["cmd"] = cmd
             self.cmd_md.content = cmd
         p = snap.path
-        path_text = (f"**{p.source}**: {len(p)} waypoints, {p.length:.2f} m, "
+        path_text = (f"**{md(p.source)}**: {len(p)} waypoints, {p.length:.2f} m, "
                      f"spacing {p.spacing:.3f} m")
         if self._written.get("path_md") != path_text:
             self._written["path_md"] = path_text
@@ -625,3 +671,6 @@ class ClientPanel:
     def close(self) -> None:
         with self._sync_lock:  # no sync is half-way through once this returns
             self._closed = True
+        replay = getattr(self, "replay", None)
+        if replay is not None:  # a replay belongs to its client: it ends when it goes
+            replay.close(widgets=False)

@@ -17,10 +17,17 @@ recorded poses, legs, wheels, errors, path, bumps and frictions) that it hands t
 While a replay is open the app should stop syncing live snapshots (``on_open`` /
 ``on_close``). The download buttons export the selected session as MCAP, ROS 1 bag or CSV
 and send the file to the browser; a session still being recorded is refused with a message.
+
+Everything a browser sends is checked here: the session name must be one the server lists
+(plain ``*.session.jsonl`` regular files in the folder, no links), the file is read with a
+size limit, the speed and the playback button must be one of the panel's own choices, and
+text shown in the status line is escaped (:func:`app.ui.text.md`).
 """
 
 from __future__ import annotations
 
+import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -29,14 +36,21 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from app.limits import SESSION_MAX_BYTES_UI, choose
 from app.model import dimensions as D
 from app.paths import Path
+from app.safefiles import check_input
 from app.session.messages import quaternion
 from app.session.replay import Replay
 from app.sim.lowlevel import leg_joint_targets
+from app.ui.text import md
 
 PLAY_HZ = 25.0
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
+PLAYBACK = ("Play", "Pause", "Close")
+DOWNLOADS = {"MCAP": "mcap", "ROS bag": "bag", "CSV": "csv"}
+_EXPORT_LOCK = threading.Lock()  # one export at a time, whichever client asks
+SESSION_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,120}\.session\.jsonl$")
 REPLAY_PATH_VERSION = -1_000_000  # negative versions never collide with the live runner's
 
 
@@ -112,9 +126,13 @@ class ReplayPanel:
 
     def __init__(self, gui, *, sessions_dir: str | FsPath, template: Callable[[], object],
                  show: Callable[[object], None], on_open: Callable[[], None] | None = None,
-                 on_close: Callable[[], None] | None = None):
+                 on_close: Callable[[], None] | None = None,
+                 may_download: Callable[[], None] | None = None,
+                 limit: int = SESSION_MAX_BYTES_UI):
         self.gui = gui
         self.dir = FsPath(sessions_dir)
+        self.may_download = may_download or (lambda: None)  # raises to refuse
+        self.limit = int(limit)
         self.template = template
         self.show = show
         self.on_open = on_open or (lambda: None)
@@ -132,9 +150,12 @@ class ReplayPanel:
 
     # --------------------------------------------------------------------- widgets
     def sessions(self) -> list[str]:
+        """The sessions a client may pick: plain names of regular files in the folder."""
         if not self.dir.is_dir():
             return []
-        return sorted((p.name for p in self.dir.glob("*.session.jsonl")), reverse=True)
+        return sorted((p.name for p in self.dir.glob("*.session.jsonl")
+                       if SESSION_NAME.match(p.name) and not p.is_symlink() and p.is_file()),
+                      reverse=True)
 
     def _build(self) -> None:
         gui = self.gui
@@ -142,10 +163,10 @@ class ReplayPanel:
         self.file_dd = gui.add_dropdown("Session", tuple(self.sessions() or ["(none)"]))
         self.refresh_btn = gui.add_button("Refresh list")
         self.open_btn = gui.add_button("Open")
-        self.play_btn = gui.add_button_group("Playback", ("Play", "Pause", "Close"))
+        self.play_btn = gui.add_button_group("Playback", PLAYBACK)
         self.speed_dd = gui.add_dropdown("Replay speed", SPEEDS, initial_value="1x")
         self.slider = gui.add_slider("Time (s)", 0.0, 1.0, 0.02, 0.0, disabled=True)
-        self.export_group = gui.add_button_group("Download", ("MCAP", "ROS bag", "CSV"))
+        self.export_group = gui.add_button_group("Download", tuple(DOWNLOADS))
         self.refresh_btn.on_click(lambda e: self.refresh())
         self.open_btn.on_click(lambda e: self._guarded(self.open_selected))
         self.play_btn.on_click(lambda e: self._guarded(lambda: self._on_playback(e.target.value)))
@@ -160,17 +181,20 @@ class ReplayPanel:
         try:
             fn()
         except (OSError, ValueError) as exc:
-            self.status.content = f"**Not done:** {exc}"
+            self.status.content = f"**Not done:** {md(str(exc).replace(str(self.dir), ''))}"
 
     def _selected(self) -> FsPath:
+        """The selected session, if it is one the server lists (the browser can send any
+        value for a dropdown), a regular file within the size limit."""
         name = self.file_dd.value
         if not name or name == "(none)":
             raise ValueError("no session selected (record one first)")
-        return self.dir / name
+        name = choose(name, self.sessions(), "session")
+        return check_input(self.dir / name, self.limit)
 
     # ---------------------------------------------------------------------- replay
     def open(self, file: str | FsPath) -> Replay:
-        replay = Replay.load(file)
+        replay = Replay.load(file, self.limit)
         if len(replay) == 0:
             raise ValueError(f"{file}: the session has no frames")
         self.on_open()  # may refuse (a watcher cannot take over the shared scene)
@@ -181,8 +205,8 @@ class ReplayPanel:
                                                               replay.start + 0.02)
         self.slider.disabled = False
         warn = f" ({replay.warnings[0]})" if replay.warnings else ""
-        self.status.content = (f"**{FsPath(file).name}**: {replay.duration:.1f} s, "
-                               f"{len(replay)} frames{warn}")
+        self.status.content = (f"**{md(FsPath(file).name)}**: {replay.duration:.1f} s, "
+                               f"{len(replay)} frames{md(warn)}")
         self.seek(self.t)
         return replay
 
@@ -213,14 +237,17 @@ class ReplayPanel:
     def pause(self) -> None:
         self.playing = False
 
-    def close(self) -> None:
+    def close(self, widgets: bool = True) -> None:
+        """Stop and close the replay (``widgets=False``: its client is gone, do not
+        update its GUI)."""
         self.playing = False
         self._stop.set()
         with self._lock:
             was_open = self.replay is not None
             self.replay = self.cache = None
-        self.slider.disabled = True
-        self.status.content = "No session open."
+        if widgets:
+            self.slider.disabled = True
+            self.status.content = "No session open."
         if was_open:
             self.on_close()
 
@@ -239,23 +266,39 @@ class ReplayPanel:
             self.slider.value = round(self.t, 2)
 
     def _on_playback(self, value: str) -> None:
-        {"Play": self.play, "Pause": self.pause, "Close": self.close}[value]()
+        action = choose(value, PLAYBACK, "playback")
+        {"Play": self.play, "Pause": self.pause, "Close": self.close}[action]()
 
     def _set_speed(self, value: str) -> None:
-        self.speed = float(value.rstrip("x"))
+        try:
+            self.speed = float(choose(value, SPEEDS, "replay speed").rstrip("x"))
+        except ValueError as exc:
+            self.status.content = f"**Not done:** {md(exc)}"
 
     def _on_slider(self, event) -> None:
         if getattr(event, "client_id", None) is None:  # our own update while playing
             return
-        self.playing = False
-        self.seek(float(event.target.value))
+        try:
+            t = float(event.target.value)
+        except (TypeError, ValueError):
+            return
+        if math.isfinite(t):
+            self.playing = False
+            self.seek(t)
 
     # ----------------------------------------------------------------------- export
     def _download(self, event) -> None:
         from app.session.export import export_bytes
 
-        fmt = {"MCAP": "mcap", "ROS bag": "bag", "CSV": "csv"}[event.target.value]
-        data, name = export_bytes(self._selected(), fmt)
+        fmt = DOWNLOADS[choose(event.target.value, DOWNLOADS, "download")]
+        self.may_download()
+        file = self._selected()
+        if not _EXPORT_LOCK.acquire(blocking=False):  # one export at a time (CPU)
+            raise ValueError("another download is being prepared; try again in a moment")
+        try:
+            data, name = export_bytes(file, fmt)
+        finally:
+            _EXPORT_LOCK.release()
         if event.client is not None:
             event.client.send_file_download(name, data)
-        self.status.content = f"Sent **{name}** ({len(data) / 1e6:.1f} MB)."
+        self.status.content = f"Sent **{md(name)}** ({len(data) / 1e6:.1f} MB)."

@@ -27,6 +27,7 @@ import numpy as np
 from app.control.base import ControlInput, Controller, IdleController
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
+from app.limits import LIMITS, LimitError
 from app.model import dimensions as D
 from app.model import scene as model_scene
 from app.paths import Path
@@ -161,6 +162,14 @@ def _quat_yaw_roll(yaw: float, roll: float) -> np.ndarray:
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     return np.array([cy * cr, cy * sr, sy * sr, sy * cr])
+
+
+def _clamp(key: str, value) -> float:
+    """A client value clamped to its range in the one table of user limits."""
+    try:
+        return LIMITS[key].clamp(value)
+    except LimitError as exc:
+        raise RunnerError(str(exc)) from None
 
 
 def _finite(value, name: str) -> float:
@@ -543,8 +552,7 @@ class SimRunner:
         self._clear_history()
 
     def set_speed(self, speed: float) -> Future:
-        v = _finite(speed, "speed")
-        v = min(max(v, SPEED_RANGE[0]), SPEED_RANGE[1])
+        v = _clamp("speed", speed)
 
         def do(r: SimRunner) -> None:
             r._speed = v
@@ -596,8 +604,7 @@ class SimRunner:
     def add_bump(self, x: float, y: float, yaw: float | None = None, height: float = 0.03,
                  length: float = 1.2) -> Future:
         x, y = _finite(x, "x"), _finite(y, "y")
-        h = min(max(_finite(height, "height"), 0.01), 0.05)
-        length = min(max(_finite(length, "length"), 0.2), 3.0)
+        h, length = _clamp("bump_height", height), _clamp("bump_length", length)
         if abs(x) > 100 or abs(y) > 100:
             raise RunnerError("bump: the point is too far away (over 100 m)")
 
@@ -617,8 +624,7 @@ class SimRunner:
 
     def add_bump_ahead(self, distance: float = 1.5, height: float = 0.03) -> Future:
         """A bump across the path ``distance`` metres ahead of the payload."""
-        d = min(max(_finite(distance, "distance"), 0.3), 20.0)
-        h = min(max(_finite(height, "height"), 0.01), 0.05)
+        d, h = _clamp("bump_ahead", distance), _clamp("bump_height", height)
 
         def do(r: SimRunner) -> int:
             path = r.episode.path
@@ -651,7 +657,7 @@ class SimRunner:
         return self.submit(do)
 
     def set_ground_friction(self, mu: float) -> Future:
-        mu = min(max(_finite(mu, "ground friction"), 0.05), 2.0)
+        mu = _clamp("ground_friction", mu)
 
         def do(r: SimRunner) -> None:
             r.world.set_ground_friction(mu)
@@ -659,7 +665,7 @@ class SimRunner:
         return self.submit(do)
 
     def set_payload_friction(self, mu: float) -> Future:
-        mu = min(max(_finite(mu, "payload friction"), 0.05), 2.0)
+        mu = _clamp("payload_friction", mu)
 
         def do(r: SimRunner) -> None:
             r.world.set_payload_friction(mu)
@@ -674,10 +680,11 @@ class SimRunner:
             size = [_finite(v, "payload size") for v in size]
             if len(size) != 3:
                 raise RunnerError("payload size: need 3 numbers (x, y, z)")
-            size = tuple(min(max(v, lo), hi) for v, lo, hi in
-                         zip(size, (0.1, 0.02, 0.01), (3.0, 1.0, 0.5), strict=True))
+            size = tuple(_clamp(k, v) for k, v in
+                         zip(("payload_length", "payload_width", "payload_height"), size,
+                             strict=True))
         if mass is not None:
-            mass = min(max(_finite(mass, "payload mass"), 0.1), 20.0)
+            mass = _clamp("payload_mass", mass)
 
         def do(r: SimRunner) -> None:
             try:
@@ -697,7 +704,7 @@ class SimRunner:
                 raise RunnerError(f"height: expected max, mid or metres, got {height!r}")
             h = D.LEG_HEIGHTS[height]
         else:
-            h = min(max(_finite(height, "leg height"), D.LEG_RANGE[0]), D.LEG_RANGE[1])
+            h = _clamp("leg_height", height)
 
         def do(r: SimRunner) -> None:
             r.world.set_leg_height(h, robot)

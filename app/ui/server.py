@@ -1,16 +1,19 @@
 """``python -m app serve``: the web app on http://127.0.0.1:8080.
 
-:class:`App` wires the parts: a viser server, the physics :class:`SimRunner`, the shared
-:class:`SceneView`, one :class:`ClientPanel` per browser, the :class:`ControlLock` and the
-UI thread that syncs the scene (up to 50 Hz) and the panels from the runner's snapshots.
+:class:`App` wires the parts: a viser server behind the access gate (:mod:`app.ui.access`)
+and the message checks (:mod:`app.ui.inbound`), the physics :class:`SimRunner`, the shared
+:class:`SceneView`, one :class:`ClientPanel` per browser, the :class:`ControlLock` with the
+hand-over of what a driver holds (:mod:`app.ui.handover`), and the UI thread that syncs the
+scene (up to 50 Hz) and the panels from the runner's snapshots.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
+import errno
 import io
 import math
+import socket
 import sys
 import threading
 import time
@@ -18,10 +21,13 @@ from pathlib import Path as FsPath
 
 import viser
 
-from app.paths import Path, PathError
+from app.paths import Path
+from app.ui.access import DRIVER, VIEWER, Access, AccessConfig
 from app.ui.actions import Actions
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer
+from app.ui.handover import Holdings, inherited
+from app.ui.inbound import InboundGuard
 from app.ui.panels import HANDLE_RANGE, ClientPanel
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
@@ -40,11 +46,27 @@ UI_RATE = 50.0  # Hz, scene sync
 HISTORY_PERIOD = 0.2  # s
 
 
+def check_port_free(host: str, port: int) -> None:
+    """Refuse a busy ``port`` (viser would silently move to the next free one)."""
+    if port == 0:
+        return
+    try:
+        with socket.create_server((host or "0.0.0.0", port)):
+            pass
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise OSError(errno.EADDRINUSE, f"port {port} is in use (choose another with "
+                                            f"--port)") from None
+        raise
+
+
 class App:
     def __init__(self, path: Path, *, host: str = "127.0.0.1", port: int = 8080,
                  policy_file: str | None = DEFAULT_POLICY, paths_dir: str = "paths",
                  verbose: bool = True, load_policy_async: bool = True, seed: int = 0,
-                 sessions_dir: str | None = None):
+                 sessions_dir: str | None = None, access: AccessConfig | None = None):
+        self.access = Access(access or AccessConfig(host=host))
+        check_port_free(host, port)
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
                                 load_policy_async=load_policy_async)
         # Every run is recorded (any mode) into sessions_dir; None records nothing.
@@ -54,12 +76,26 @@ class App:
             self.sessions_dir.mkdir(parents=True, exist_ok=True)
             self.new_recording()
         self.verbose = verbose
-        with self._quiet():
+        with self._quiet(), self.access.serving():
             self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        try:
+            self._check_server(port)
+        except Exception:
+            self.runner.stop()
+            if self.recorder is not None:
+                self.recorder.close()
+            with self._quiet():
+                self.server.stop()
+            raise
         self.server.gui.configure_theme(control_width="large", show_share_button=False)
         self.lock = ControlLock()
         self.drawer = PathDrawer()
         self.actions = Actions(self.runner, self.lock, self.drawer, paths_dir)
+        self.holdings = Holdings(self.runner, is_live=lambda c: c in self.server.get_clients(),
+                                 is_owner=self.lock.is_owner)
+        self.lock.on_handover(self._handover)
+        self.inbound = InboundGuard(self.server, may_upload=self.lock.is_owner,
+                                    tell=self._tell)
         self.scene = SceneView(self.server, self.drawer)
         self.scene.on_payload_created = self._attach_push
         self.panels: dict[int, ClientPanel] = {}
@@ -81,10 +117,31 @@ class App:
     def port(self) -> int:
         return self.server.get_port()
 
+    def _check_server(self, port: int) -> None:
+        if not self.access.installed:
+            raise RuntimeError("viser changed: the access gate could not be installed")
+        if port and self.server.get_port() != port:
+            raise OSError(errno.EADDRINUSE, f"port {port} is in use (choose another with "
+                                            f"--port)")
+        self.access.attach(self.server._websock_server)
+
     @property
     def url(self) -> str:
+        """A URL that reaches the app (with the driver token when tokens are on)."""
+        if not self.access.required:
+            host = self.server.get_host()
+            return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        return self.links()[0][1]
+
+    def links(self) -> list[tuple[str, str]]:
+        """(who, URL) for each kind of link to hand out."""
+        return self.access.links(self.server.get_host(), self.port)
+
+    def ws_url(self, token: str | None = None) -> str:
+        """The websocket URL a headless client uses (``token``: a driver or viewer token)."""
         host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        host = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        return f"ws://{host}:{self.port}/" + (f"?token={token}" if token else "")
 
     def start(self) -> App:
         self.runner.start()
@@ -119,20 +176,53 @@ class App:
         cam.look_at = (x + 1.5 * c - 0.4 * s, y + 1.5 * s + 0.4 * c, 0.2)
 
     # ------------------------------------------------------------------ clients
+    def role(self, cid: int) -> str:
+        """``driver`` or ``viewer`` (every client is a driver without tokens)."""
+        if not self.access.required:
+            return DRIVER
+        return self.access.role(cid) or VIEWER  # connected, so it passed the gate
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        self.lock.connect(client.client_id)
-        panel = ClientPanel(client, self.actions, self)
+        role = self.role(client.client_id)
+        panel = ClientPanel(client, self.actions, self, role=role)
         with self._panels_lock:
             self.panels[client.client_id] = panel
+        self.lock.connect(client.client_id, may_drive=role == DRIVER)
         panel.sync(self.runner.snapshot, force=True, history=self.runner.history())
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        cid = client.client_id
         with self._panels_lock:
-            panel = self.panels.pop(client.client_id, None)
-            self._click_cbs.pop(client.client_id, None)
+            panel = self.panels.pop(cid, None)
+            self._click_cbs.pop(cid, None)
+        self.actions.client_left(cid)  # its hand-over ends what it held
         if panel is not None:
             panel.close()
-        self.actions.client_left(client.client_id)
+        self.access.forget(cid)
+
+    def _tell(self, cid: int, text: str) -> None:
+        with self._panels_lock:
+            panel = self.panels.get(cid)
+        if panel is not None:
+            panel.notify("Not done", text)
+
+    def _handover(self, new: int | None, old: int | None) -> None:
+        """Control moved from ``old`` to ``new``: end what ``old`` held, tell ``new`` what
+        it takes over."""
+        ended = self.holdings.release(old) if old is not None else []
+        if old is not None:
+            self.actions.drop_drafts(old)
+            with self._panels_lock:
+                self._click_cbs.pop(old, None)
+        with self._panels_lock:
+            new_panel = self.panels.get(new) if new is not None else None
+            old_panel = self.panels.get(old) if old is not None else None
+        if old_panel is not None and new is not None:
+            old_panel.notify("Control taken", f"client {new} has control now"
+                             + (f"; ended {', '.join(ended)}" if ended else ""),
+                             color="yellow")
+        if new_panel is not None and old is not None:
+            new_panel.inherit(inherited(self.runner.snapshot, old, ended))
 
     def enable_clicks(self, cid: int, on: bool) -> None:
         """Scene clicks from client ``cid`` go to its panel (drawing, bump placement)."""
@@ -172,18 +262,28 @@ class App:
         return self.runner.call(do)
 
     # ------------------------------------------------------------------ other sources
-    def pause_live_scene(self) -> None:
-        """Stop drawing the live simulation (e.g. while a recorded session is replayed);
-        the physics and the panels carry on."""
+    def pause_live_scene(self, owner: int | None = None, close=None) -> None:
+        """Stop drawing the live simulation (e.g. while client ``owner`` replays a recorded
+        session; ``close`` ends that replay when the client loses control or leaves); the
+        physics and the panels carry on."""
+        if owner is not None:
+            self.holdings.replay_opened(owner, close or (lambda: None))
         self._live_scene = False
 
-    def resume_live_scene(self) -> None:
+    def resume_live_scene(self, owner: int | None = None) -> None:
+        if owner is not None:
+            if self.holdings.replay_holder not in (None, owner):
+                return  # another client's replay holds the scene now
+            self.holdings.replay_closed(owner)
         with self._scene_lock:
             self.scene.force_resend()
         self._live_scene = True
 
-    def show_snapshot(self, snap) -> None:
-        """Draw ``snap`` (a :class:`~app.ui.runner.Snapshot`, e.g. a replayed frame)."""
+    def show_snapshot(self, snap, owner: int | None = None) -> None:
+        """Draw ``snap`` (a :class:`~app.ui.runner.Snapshot`, e.g. a replayed frame); with
+        ``owner``, only while that client's replay holds the scene."""
+        if owner is not None and (owner != self.holdings.replay_holder or self._live_scene):
+            return
         with self._scene_lock:
             self.scene.sync(snap)
 
@@ -195,23 +295,24 @@ class App:
 
     def on_handle_drag(self, event) -> None:
         """Dragging the ball above the ego is a joystick in the ego's frame: forward/back
-        drives, left/right turns; the drive holds until the drag ends."""
+        drives, left/right turns; the drive holds until the drag ends, or until its client
+        loses control or leaves (:class:`~app.ui.handover.Holdings`)."""
         cid = event.client_id
         try:
             if event.phase == "end":
-                self.actions.release(cid)
+                self.holdings.drag_end(cid)
                 return
+            self.lock.check(cid)
             yaw = self.runner.snapshot.bases[0][3]
-            dx = event.end_position[0] - event.start_position[0]
-            dy = event.end_position[1] - event.start_position[1]
+            dx = float(event.end_position[0]) - float(event.start_position[0])
+            dy = float(event.end_position[1]) - float(event.start_position[1])
             fwd = (dx * math.cos(yaw) + dy * math.sin(yaw)) / HANDLE_RANGE
             turn = (-dx * math.sin(yaw) + dy * math.cos(yaw)) / HANDLE_RANGE
-            self.actions.drive(cid, max(-1.0, min(1.0, fwd)), max(-1.0, min(1.0, turn)),
-                               hold=True)
+            self.holdings.drag(cid, fwd, turn)
             snap = self.runner.snapshot
             if not snap.running and not snap.dropped:
                 self.runner.play()
-        except (NotInControl, ValueError):
+        except (NotInControl, ValueError, TypeError, IndexError):
             pass
 
     def _attach_push(self, box) -> None:
@@ -225,11 +326,14 @@ class App:
         try:
             if event.phase == "start":
                 self.actions.push_start(cid, "payload", event.start_position)
+                self.holdings.spring(cid)
             elif event.phase == "update":
-                self.actions.push_move(cid, event.end_position)
-            else:
+                if self.holdings.spring_holder == cid:
+                    self.actions.push_move(cid, event.end_position)
+            elif self.holdings.spring_holder == cid:
+                self.holdings.spring(None)
                 self.actions.push_end(cid)
-        except (NotInControl, ValueError):
+        except (NotInControl, ValueError, TypeError, IndexError):
             pass
 
     # ------------------------------------------------------------------ UI thread
@@ -244,6 +348,7 @@ class App:
                 continue
             next_t = max(next_t + period, now - period)
             try:
+                self.holdings.tick(now=time.monotonic())
                 snap = self.runner.snapshot
                 if self._live_scene:
                     with self._scene_lock:
@@ -264,62 +369,11 @@ class App:
                     self.ui_errors.append(msg)
 
 
-def _parser() -> argparse.ArgumentParser:
-    class Parser(argparse.ArgumentParser):
-        def error(self, message: str):  # one line, exit status 2
-            raise SystemExit(_fail(message))
-
-    p = Parser(prog="python -m app serve", description="the browser app")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1, loopback only)")
-    p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--policy", default=_default(DEFAULT_POLICY),
-                   help=f"TorchScript policy file (default {DEFAULT_POLICY})")
-    p.add_argument("--path", default=_default(DEFAULT_PATH),
-                   help=f"path CSV file, header x,y (default {DEFAULT_PATH})")
-    p.add_argument("--paths-dir", default=_default("paths"),
-                   help="where the path list and Save live (default paths/)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sessions-dir", default="sessions",
-                   help="where every run is recorded (default sessions/)")
-    p.add_argument("--no-record", action="store_true", help="do not record sessions")
-    return p
-
-
-def _fail(message: str) -> int:
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
-    return 2
-
-
 def main(argv: list[str] | None = None) -> int:
-    try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    if not (0 <= args.port <= 65535):
-        return _fail(f"--port: must be 0..65535, got {args.port}")
-    try:
-        path = Path.from_file(args.path)
-    except PathError as exc:
-        return _fail(str(exc))
-    if not FsPath(args.paths_dir).is_dir():
-        return _fail(f"--paths-dir: {args.paths_dir} is not a directory")
-    sys.setswitchinterval(0.001)  # the physics thread gets the GIL back quickly
-    try:
-        app = App(path, host=args.host, port=args.port, policy_file=args.policy,
-                  paths_dir=args.paths_dir, seed=args.seed,
-                  sessions_dir=None if args.no_record else args.sessions_dir).start()
-    except OSError as exc:
-        return _fail(f"cannot serve on {args.host}:{args.port} ({exc})")
-    print(f"Diablo pair: open {app.url} (Ctrl+C to quit)", flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
-    return 0
+    """``python -m app serve`` (see :mod:`app.ui.serve_cli`)."""
+    from app.ui.serve_cli import main as serve_main
+
+    return serve_main(argv)
 
 
 if __name__ == "__main__":
