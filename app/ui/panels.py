@@ -305,7 +305,8 @@ class ClientPanel:
 
         def on_open() -> None:  # a replay takes over the shared scene: drivers only
             self.actions.lock.check(self.cid)
-            app.pause_live_scene(self.cid, close=lambda: self.replay.close())
+            app.pause_live_scene(self.cid,
+                                 close=lambda: self.replay.close(widgets=not self._closed))
 
         def may_download() -> None:  # exports cost CPU: driver links only
             if self.role != DRIVER:
@@ -668,9 +669,13 @@ class ClientPanel:
         self.cte_plot.data = (t, h[:, 1], np.abs(h[:, 3]))
         self.he_plot.data = (t, h[:, 2], h[:, 4])
 
-    def close(self) -> None:
+    def mark_gone(self) -> None:
+        """The client left: no more GUI updates (its hand-over may still run)."""
         with self._sync_lock:  # no sync is half-way through once this returns
             self._closed = True
+
+    def close(self) -> None:
+        self.mark_gone()
         replay = getattr(self, "replay", None)
         if replay is not None:  # a replay belongs to its client: it ends when it goes
             replay.close(widgets=False)

@@ -195,6 +195,8 @@ class App:
         with self._panels_lock:
             panel = self.panels.pop(cid, None)
             self._click_cbs.pop(cid, None)
+        if panel is not None:
+            panel.mark_gone()
         self.actions.client_left(cid)  # its hand-over ends what it held
         if panel is not None:
             panel.close()

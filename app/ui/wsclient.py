@@ -4,7 +4,7 @@ The server sends frames of ``[8 B msgpack size][8 B zstd size][zstd(msgpack)][bu
 the msgpack holds ``{"messages": [{"type": ..., ...}], ...}``. The client sends msgpack
 messages; viser counts a connection as a client after its first ``ViewerCameraMessage``.
 Used by the UI bench (frames of robot-pose updates per second) and the tests (what a late
-client sees).
+client sees; :class:`ProbeClient`: a client that sends what a browser, or an attacker, would).
 
 ``python -m app.ui.wsclient URL --clients N --seconds S`` runs N clients and prints JSON.
 """
@@ -137,6 +137,122 @@ class BackgroundClients:
     def stop(self) -> None:
         if self._stop is not None:
             self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(5.0)
+
+
+class ProbeClient:
+    """One headless client with a synchronous API, for tests that act like a browser (or
+    like someone sending what no browser would): it keeps the GUI the server built for it
+    (widgets by label, Markdown text, notifications) and sends viser messages.
+
+    ``ProbeClient(url)`` connects (``url`` may carry ``?token=...``); ``refused`` is the
+    HTTP status when the handshake was refused. Messages are plain dicts, as the browser
+    sends them: ``{"type": "GuiUpdateMessage", "uuid": ..., "updates": {...}}``.
+    """
+
+    def __init__(self, url: str, timeout: float = 10.0, headers: dict | None = None):
+        self.url = url
+        self.widgets: dict[str, dict] = {}  # uuid -> {"type", "props"}
+        self.notifications: list[dict] = []
+        self.refused: int | None = None
+        self.closed = threading.Event()
+        self.connected = threading.Event()
+        self._lock = threading.Lock()
+        self._loop = asyncio.new_event_loop()
+        self._ws = None
+        self._headers = headers
+        self._thread = threading.Thread(target=self._run, daemon=True, name="probe-client")
+        self._thread.start()
+        t0 = time.monotonic()
+        while not (self.connected.is_set() or self.closed.is_set()):
+            if time.monotonic() - t0 > timeout:
+                raise TimeoutError(f"no answer from {url}")
+            time.sleep(0.01)
+
+    def _run(self) -> None:
+        asyncio.set_event_loop(self._loop)
+        self._loop.run_until_complete(self._main())
+
+    async def _main(self) -> None:
+        proto = f"viser-v{viser.__version__}"
+        try:
+            async with websockets.connect(self.url, subprotocols=[proto], max_size=None,
+                                          compression=None, additional_headers=self._headers
+                                          ) as ws:
+                self._ws = ws
+                await ws.send(camera_message())
+                self.connected.set()
+                async for raw in ws:
+                    self._take(decode_frame(raw))
+        except websockets.InvalidStatus as exc:
+            self.refused = exc.response.status_code
+        except (OSError, websockets.ConnectionClosed):
+            pass
+        finally:
+            self.closed.set()
+
+    def _take(self, msgs: list[dict]) -> None:
+        with self._lock:
+            for m in msgs:
+                t = m.get("type", "")
+                if t == "NotificationShowMessage":
+                    self.notifications.append(dict(m.get("props") or m))
+                elif t == "GuiUpdateMessage" and m.get("uuid") in self.widgets:
+                    self.widgets[m["uuid"]]["props"].update(m.get("updates") or {})
+                elif t.startswith("Gui") and "uuid" in m and isinstance(m.get("props"), dict):
+                    self.widgets[m["uuid"]] = {"type": t, "props": dict(m["props"])}
+                elif t == "GuiRemoveMessage":
+                    self.widgets.pop(m.get("uuid"), None)
+
+    # -------------------------------------------------------------- what it sees
+    def find(self, label: str, kind: str | None = None) -> str:
+        """The uuid of the widget labelled ``label`` (``kind``: e.g. "GuiSliderMessage")."""
+        with self._lock:
+            for uuid, w in self.widgets.items():
+                if w["props"].get("label") == label and (kind is None or w["type"] == kind):
+                    return uuid
+        raise KeyError(f"no widget {label!r}")
+
+    def texts(self) -> list[str]:
+        """The content of every Markdown widget."""
+        with self._lock:
+            return [str(w["props"].get("_markdown", "")) for w in self.widgets.values()
+                    if w["type"] == "GuiMarkdownMessage"]
+
+    # -------------------------------------------------------------- what it sends
+    def send(self, message: dict) -> None:
+        data = msgspec.msgpack.encode(message)
+        fut = asyncio.run_coroutine_threadsafe(self._ws.send(data), self._loop)
+        fut.result(10.0)
+
+    def set_value(self, label: str, value, kind: str | None = None) -> None:
+        self.send({"type": "GuiUpdateMessage", "uuid": self.find(label, kind),
+                   "updates": {"value": value}})
+
+    def click(self, label: str, value=True) -> None:
+        """A button (``value`` True) or a button group's option (``value`` its text)."""
+        kind = "GuiButtonMessage" if value is True else "GuiButtonGroupMessage"
+        self.set_value(label, value, kind)
+
+    def upload(self, label: str, name: str, parts: list[bytes], declared: int | None = None,
+               transfer: str = "t1") -> None:
+        """Stream an upload to the upload button ``label``, part by part (``declared``:
+        the size it claims, the real total by default)."""
+        uuid = self.find(label, "GuiUploadButtonMessage")
+        total = sum(len(p) for p in parts) if declared is None else declared
+        self.send({"type": "FileTransferStartUpload", "source_component_uuid": uuid,
+                   "transfer_uuid": transfer, "filename": name, "mime_type": "text/csv",
+                   "part_count": len(parts), "size_bytes": total})
+        for i, part in enumerate(parts):
+            if self.closed.is_set():
+                return
+            self.send({"type": "FileTransferPart", "source_component_uuid": uuid,
+                       "transfer_uuid": transfer, "part_index": i, "content": part})
+
+    def close(self) -> None:
+        if self._ws is not None and not self.closed.is_set():
+            asyncio.run_coroutine_threadsafe(self._ws.close(), self._loop)
+        self.closed.wait(5.0)
         self._thread.join(5.0)
 
 
