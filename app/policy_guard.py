@@ -23,8 +23,13 @@ from app.task import OBS_DIM
 
 
 def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return (text.splitlines()[0] if text else type(exc).__name__)[:160]
+    """The line of an exception that says what went wrong (TorchScript puts a traceback of
+    the scripted code first and the error itself last)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    line = lines[-1] if "TorchScript interpreter" in lines[0] else lines[0]
+    return line[:160]
 
 
 def _describe(out) -> str:
