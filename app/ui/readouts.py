@@ -1,0 +1,107 @@
+"""The read-outs of a client's panel: status line, recording, metrics table, commands,
+path and drawing text, and the two error plots. Every text that did not come from this code
+is escaped (:func:`app.ui.text.md`) before it reaches Markdown."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from app.ui.runner import MODE_LABELS, Snapshot
+from app.ui.text import md
+
+PLOT_SECONDS = 30.0
+PLOT_POINTS = 300
+
+
+def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}{unit}"
+
+
+def text(self, snap: Snapshot) -> None:
+    """The status, recording, metrics, command, path and drawing read-outs of ``self`` (a
+    ClientPanel); each Markdown widget is written only when its text changed."""
+    state = "running" if snap.running else "paused"
+    reason = (f" — {md(snap.pause_reason)}" if (not snap.running and snap.pause_reason)
+              else "")
+    label = md(MODE_LABELS.get(snap.mode, snap.mode.title()))
+    status = f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{reason}"
+    if snap.message and snap.running:
+        status += f"  \n{md(snap.message)}"
+    if self._written.get("status") != status:
+        self._written["status"] = status
+        self.status_md.content = status
+    rec = getattr(self.app, "recorder", None)
+    if rec is not None and hasattr(self, "rec_md"):
+        text = (f"Recording every run to **{md(rec.file.name)}** "
+                f"({rec.written_samples} samples)")
+        if self._written.get("rec") != text:
+            self._written["rec"] = text
+            self.rec_md.content = text
+    m = snap.metrics
+    rows = [
+        "| | now | RMSE | max |", "|---|---|---|---|",
+        f"| CTE paper (m) | {_fmt(snap.paper_cte)} | {_fmt(m['cte_rmse'])} | "
+        f"{_fmt(m['cte_max'])} |",
+        f"| CTE geometric (m) | {_fmt(snap.geo_cte)} | {_fmt(m['geo_cte_rmse'])} | "
+        f"{_fmt(m['geo_cte_max'])} |",
+        f"| HE paper (rad) | {_fmt(snap.paper_he)} | {_fmt(m['he_rmse'])} | "
+        f"{_fmt(m['he_max'])} |",
+        f"| HE geometric (rad) | {_fmt(snap.geo_he)} | {_fmt(m['geo_he_rmse'])} | "
+        f"{_fmt(m['geo_he_max'])} |",
+    ]
+    flags = [f for f, on in (("payload dropped", snap.dropped), ("off path", snap.off_path),
+                             ("robot distance out of range", snap.bad_distance),
+                             ("goal reached", snap.success)) if on]
+    metrics = ("\n".join(rows) +
+               f"\n\nCompletion **{100 * snap.completion:.0f}%** "
+               f"({snap.progress:.2f} of {snap.path.length:.2f} m) · drops **{snap.drops}**"
+               + (f"  \n{', '.join(flags)}" if flags else ""))
+    if self._written.get("metrics") != metrics:
+        self._written["metrics"] = metrics
+        self.metrics_md.content = metrics
+    c = snap.command
+    cmd = (f"Ego (v, w): **{snap.ego_twist[0]:+.2f} m/s, {snap.ego_twist[1]:+.2f} rad/s**  \n"
+           f"Follower (v, w): **{snap.follower_twist[0]:+.2f} m/s, "
+           f"{snap.follower_twist[1]:+.2f} rad/s**  \n"
+           f"Lateral velocity not executable: **{snap.dropped_lateral:+.3f} m/s**  \n"
+           f"Action (v_e, w_e, v_fx, v_fy, w_f): "
+           f"{', '.join(f'{v:+.2f}' for v in c)}")
+    if self._written.get("cmd") != cmd:
+        self._written["cmd"] = cmd
+        self.cmd_md.content = cmd
+    p = snap.path
+    path_text = (f"**{md(p.source)}**: {len(p)} waypoints, {p.length:.2f} m, "
+                 f"spacing {p.spacing:.3f} m")
+    if self._written.get("path_md") != path_text:
+        self._written["path_md"] = path_text
+        self.path_md.content = path_text
+    d = self.actions.drawer
+    if d.active:
+        draw = (f"Drawing: **{len(d.points)}** corners (click the ground; Finish "
+                f"smooths them)" if d.owner == self.cid else "Another client is drawing.")
+    else:
+        draw = "Not drawing."
+    if self._written.get("draw_md") != draw:
+        self._written["draw_md"] = draw
+        self.draw_md.content = draw
+
+def plots(self, h: np.ndarray) -> None:
+    """The CTE and HE plots of ``self`` (a ClientPanel): the last 30 s, at most 300
+    points."""
+    key = (len(h), float(h[-1, 0]) if len(h) else None)
+    if self._written.get("plots") == key:
+        return
+    self._written["plots"] = key
+    if len(h) < 2:
+        data = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
+        self.cte_plot.data = data
+        self.he_plot.data = data
+        return
+    h = h[h[:, 0] >= h[-1, 0] - PLOT_SECONDS]
+    if len(h) > PLOT_POINTS:
+        h = h[np.linspace(0, len(h) - 1, PLOT_POINTS).round().astype(int)]
+    t = h[:, 0]
+    self.cte_plot.data = (t, h[:, 1], np.abs(h[:, 3]))
+    self.he_plot.data = (t, h[:, 2], h[:, 4])
