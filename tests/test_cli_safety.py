@@ -21,18 +21,26 @@ from pathlib import Path as FsPath
 
 import pytest
 
+from app import paths
 from app.__main__ import main as app_main
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
-from app.paths import Path
+from app.paths import Path, save_path
 from app.session.format import load_session
 from app.session.recorder import Recorder
 from app.sim.world import World
 from app.task import TaskConfig
 
 ROOT = FsPath(__file__).resolve().parents[1]
-STRAIGHT = ROOT / "paths" / "straight_5m.csv"
 EXIT_SIMULATION = 4
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory) -> FsPath:
+    """A 5 m straight path file, made in a temporary folder."""
+    file = tmp_path_factory.mktemp("p") / "straight_5m.csv"
+    save_path(file, paths.straight(5.0))
+    return file
 
 
 def run(argv: list[str], capsys, timeout: float = 120.0) -> tuple[int, str, str]:
@@ -72,9 +80,9 @@ def untouched(p: FsPath, kind) -> bool:
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory) -> FsPath:
+def session(tmp_path_factory, straight) -> FsPath:
     file = tmp_path_factory.mktemp("s") / "run.session.jsonl"
-    path = Path.from_file(STRAIGHT)
+    path = Path.from_file(straight)
     ep = Episode(World(sim_config_for(path)), path, BaselineController(path),
                  TaskConfig.for_evaluation(path))
     rec = Recorder(file)
@@ -135,12 +143,13 @@ def test_eval_reads_paths_only_from_regular_files(tmp_path, capsys):
     ["--policy", "PIPE", "--controller", "policy"], ["--controller", "policy", "--policy",
                                                      "MISSING"],
 ])
-def test_eval_checks_every_flag_before_creating_the_recording(tmp_path, capsys, bad):
+def test_eval_checks_every_flag_before_creating_the_recording(tmp_path, capsys, bad,
+                                                             straight):
     record = tmp_path / "r.session.jsonl"
     pipe = fifo(tmp_path)
     bad = [str(pipe) if b == "PIPE" else str(tmp_path / "no.pt") if b == "MISSING" else b
            for b in bad]
-    rc, out, err = run(["eval", "--path", str(STRAIGHT), "--record", str(record), *bad],
+    rc, out, err = run(["eval", "--path", str(straight), "--record", str(record), *bad],
                        capsys, timeout=60)
     assert rc == 2 and out == ""
     one_line_error(err)
@@ -149,9 +158,10 @@ def test_eval_checks_every_flag_before_creating_the_recording(tmp_path, capsys, 
     assert not record.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]
 
 
-def test_eval_record_refuses_fifos_devices_the_input_and_existing_files(tmp_path, capsys):
+def test_eval_record_refuses_fifos_devices_the_input_and_existing_files(tmp_path, capsys,
+                                                                       straight):
     path_copy = tmp_path / "p.csv"
-    path_copy.write_bytes(STRAIGHT.read_bytes())
+    path_copy.write_bytes(straight.read_bytes())
     existing = tmp_path / "old.session.jsonl"
     existing.write_text("keep me\n")
     cases = [(fifo(tmp_path, "r.session.jsonl"), stat.S_ISFIFO, "FIFO"),
@@ -165,25 +175,25 @@ def test_eval_record_refuses_fifos_devices_the_input_and_existing_files(tmp_path
         one_line_error(err, word)
         assert untouched(target, kind)
     assert existing.read_text() == "keep me\n"
-    assert path_copy.read_bytes() == STRAIGHT.read_bytes()
+    assert path_copy.read_bytes() == straight.read_bytes()
     rc, _, err = run(["eval", "--path", str(path_copy), "--record", str(path_copy),
                       "--force"], capsys)
-    assert rc == 2 and path_copy.read_bytes() == STRAIGHT.read_bytes()
+    assert rc == 2 and path_copy.read_bytes() == straight.read_bytes()
     rc, _, err = run(["eval", "--path", str(path_copy), "--record", str(existing),
                       "--force", "--json"], capsys)
     assert rc == 0, err
     assert load_session(existing).complete
 
 
-def test_eval_record_writes_the_format_its_name_asks_for(tmp_path, capsys):
+def test_eval_record_writes_the_format_its_name_asks_for(tmp_path, capsys, straight):
     mcap = tmp_path / "run.mcap"
-    rc, out, err = run(["eval", "--path", str(STRAIGHT), "--record", str(mcap), "--json"],
+    rc, out, err = run(["eval", "--path", str(straight), "--record", str(mcap), "--json"],
                        capsys)
     assert rc == 0, err
     assert json.loads(out)["completed"]
     assert mcap.read_bytes()[:5] == b"\x89MCAP"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]  # no temporary left
-    rc, _, err = run(["eval", "--path", str(STRAIGHT), "--record", str(tmp_path / "run.txt")],
+    rc, _, err = run(["eval", "--path", str(straight), "--record", str(tmp_path / "run.txt")],
                      capsys)
     assert rc == 2
     one_line_error(err, "run.txt", ".mcap")
@@ -201,14 +211,14 @@ def test_eval_fails_with_its_own_status_when_the_physics_cannot_run(tmp_path, ca
     assert not record.exists()
 
 
-def test_a_physics_failure_mid_run_stops_eval(tmp_path):
+def test_a_physics_failure_mid_run_stops_eval(straight):
     """The world's NaN check during a run (here: a world placed far away by hand) ends
     run_episode with SimulationFailed instead of metrics."""
     from app.cli import SimulationFailed
     from app.control.base import IdleController
     from app.evaluate import _run
 
-    path = Path.from_file(STRAIGHT)
+    path = Path.from_file(straight)
     world = World(dataclasses.replace(sim_config_for(path), start=(1e10, 0.0, 0.0)))
     ep = Episode(world, path, IdleController(), TaskConfig.for_evaluation(path))
     with pytest.raises(SimulationFailed, match="physics failed"):
@@ -237,7 +247,7 @@ def _script_policy(tmp_path: FsPath, name: str, body: str) -> FsPath:
     return file
 
 
-def test_policies_that_misbehave_give_one_line_naming_the_file(tmp_path, capsys):
+def test_policies_that_misbehave_give_one_line_naming_the_file(tmp_path, capsys, straight):
     bodies = {
         "tuple.pt": "        return x[:, :5], x",
         "dict.pt": "        return {'a': x[:, :5]}",
@@ -252,7 +262,7 @@ def test_policies_that_misbehave_give_one_line_naming_the_file(tmp_path, capsys)
     errors = {}
     for name, body in bodies.items():
         file = _script_policy(tmp_path, name, body)
-        rc, out, err = run(["eval", "--path", str(STRAIGHT), "--controller", "policy",
+        rc, out, err = run(["eval", "--path", str(straight), "--controller", "policy",
                             "--policy", str(file)], capsys)
         assert rc == 2 and out == "", (name, err)
         one_line_error(err, name)
@@ -262,17 +272,17 @@ def test_policies_that_misbehave_give_one_line_naming_the_file(tmp_path, capsys)
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["eval", "--payload", "S9", "--path", str(STRAIGHT)], ["--payload", "S9"]),
+    (["eval", "--payload", "S9", "--path", "STRAIGHT"], ["--payload", "S9"]),
     (["eval"], ["--path"]),
-    (["eval", "--path", str(STRAIGHT), "--seed", "-1"], ["--seed"]),
+    (["eval", "--path", "STRAIGHT", "--seed", "-1"], ["--seed"]),
     (["export"], ["SESSION"]),
     (["table", "--bogus"], ["--bogus"]),
     (["bench", "--clients", "x"], ["--clients"]),
     (["serve", "--port", "eighty"], ["--port"]),
     (["train", "--no-such-flag"], ["--no-such-flag"]),
 ])
-def test_argparse_errors_are_one_line(argv, words, capsys):
-    rc, out, err = run(argv, capsys)
+def test_argparse_errors_are_one_line(argv, words, capsys, straight):
+    rc, out, err = run([str(straight) if a == "STRAIGHT" else a for a in argv], capsys)
     assert rc == 2 and out == ""
     one_line_error(err, *words)
 
@@ -284,27 +294,28 @@ def test_help_still_prints_the_usage(capsys):
 
 
 # ------------------------------------------------------------------------------ serve
-def test_a_busy_port_is_an_error(tmp_path, capsys):
+def test_a_busy_port_is_an_error(tmp_path, capsys, straight):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        rc, out, err = run(["serve", "--port", str(port), "--path", str(STRAIGHT),
+        rc, out, err = run(["serve", "--port", str(port), "--path", str(straight),
                             "--sessions-dir", str(tmp_path / "s"), "--paths-dir",
-                            str(ROOT / "paths")], capsys)
+                            str(straight.parent)], capsys)
     assert rc == 2
     one_line_error(err, str(port), "in use")
     assert not (tmp_path / "s").exists() or not any((tmp_path / "s").iterdir())
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_sigterm_and_sigint_close_the_recording(tmp_path, sig):
+def test_sigterm_and_sigint_close_the_recording(tmp_path, sig, straight):
     sessions = tmp_path / "sessions"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app", "serve", "--port", "0", "--path", str(STRAIGHT),
-         "--paths-dir", str(ROOT / "paths"), "--sessions-dir", str(sessions),
+        [sys.executable, "-m", "app", "serve", "--port", "0", "--path", str(straight),
+         "--paths-dir", str(straight.parent), "--sessions-dir", str(sessions),
          "--policy", str(tmp_path / "none.pt")],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(20):  # viser's banner first
             line = proc.stdout.readline()

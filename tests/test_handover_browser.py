@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import sys
 import time
-from pathlib import Path as FsPath
 
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
 
-from app.paths import Path
+from app.paths import Path, save_path, straight
 from app.ui.scene import HANDLE_HEIGHT
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
@@ -27,7 +25,6 @@ CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--disable-quic", "--no-first-run"]
-ROOT = FsPath(__file__).resolve().parents[1]
 CANVAS = 'canvas[data-engine^="three.js"]'
 
 if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` installs it
@@ -60,7 +57,7 @@ def to_pixel(cam, p) -> tuple[float, float]:
 def app(tmp_path):
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir()
-    shutil.copy(ROOT / "paths" / "straight_5m.csv", paths_dir / "straight_5m.csv")
+    save_path(paths_dir / "straight_5m.csv", straight(5.0))
     sys.setswitchinterval(0.001)
     a = App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
             policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),

@@ -14,14 +14,13 @@ from types import SimpleNamespace
 import pytest
 
 from app.limits import UPLOAD_MAX_BYTES
-from app.paths import Path
+from app.paths import Path, save_path, straight
 from app.safefiles import safe_filename
 from app.ui.access import Access, AccessConfig
 from app.ui.server import App
 from app.ui.text import md, plain
 from app.ui.wsclient import ProbeClient
 
-ROOT = FsPath(__file__).resolve().parents[1]
 EVIL_NAME = """<iframe srcdoc="<script>top.document.title='PWNED'<&#47;script>">.csv"""
 GOOD_CSV = b"x,y\n0,0\n1,0\n2,0.1\n3,0.1\n"
 
@@ -39,7 +38,7 @@ def wait_for(cond, timeout: float = 10.0, what: str = "condition"):
 def make_app(tmp_path: FsPath, access: AccessConfig | None = None, sessions=True) -> App:
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir(exist_ok=True)
-    shutil.copy(ROOT / "paths" / "straight_5m.csv", paths_dir / "straight_5m.csv")
+    save_path(paths_dir / "straight_5m.csv", straight(5.0))
     return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
                policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
                verbose=False, load_policy_async=False,

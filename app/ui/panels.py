@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -97,9 +98,13 @@ class ClientPanel:
 
     def notify(self, title: str, body: str, color: str = "red") -> None:
         """A notification (plain text in the browser: one line, bounded)."""
+        if self._closed:
+            return
         try:
-            self.client.add_notification(plain(title, 60), plain(body, 300), color=color,
-                                         auto_close_seconds=5.0)
+            with warnings.catch_warnings():  # the client may be leaving right now
+                warnings.simplefilter("ignore", UserWarning)
+                self.client.add_notification(plain(title, 60), plain(body, 300), color=color,
+                                             auto_close_seconds=5.0)
         except Exception:  # the client may be gone
             pass
 
