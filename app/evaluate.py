@@ -24,7 +24,7 @@ from app.control.base import Controller
 from app.episode import BUMP_LAYOUTS, Episode, place_bumps, sim_config_for
 from app.limits import LIMITS, WORLD_RADIUS
 from app.metrics import PAPER_TABLE_I, PAPER_TABLE_II
-from app.pathcheck import OutsideWorld, check_world
+from app.pathcheck import OutsideWorld, check_user_path, check_world
 from app.paths import Path, PathError
 from app.safefiles import check_output, open_output
 from app.sim.world import CONTROL_DT, World
@@ -150,7 +150,7 @@ def eval_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     # Every flag is checked before anything is created.
     try:
-        path = Path.from_file(args.path)
+        path = check_user_path(Path.from_file(args.path), world=False)
     except PathError as exc:
         raise CliError(str(exc)) from None
     controller = make_controller(args.controller, path, args.policy)

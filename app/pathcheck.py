@@ -59,10 +59,12 @@ def prepare_user_path(path: Path) -> tuple[Path, list[str]]:
     return check_user_path(filled), notes
 
 
-def check_user_path(path: Path) -> Path:
-    """Refuse a path outside the world, shorter than PATH_MIN_LENGTH, longer than
-    PATH_MAX_LENGTH or with waypoints more than PATH_MAX_GAP apart."""
-    check_world(path)
+def check_user_path(path: Path, world: bool = True) -> Path:
+    """Refuse a path outside the world (unless ``world`` is False: the caller reports that
+    as a simulation failure), shorter than PATH_MIN_LENGTH, longer than PATH_MAX_LENGTH or
+    with waypoints more than PATH_MAX_GAP apart."""
+    if world:
+        check_world(path)
     if path.length < PATH_MIN_LENGTH:
         raise PathError(f"{path.source}: the path is {path.length:.2f} m long; it must be at "
                         f"least {PATH_MIN_LENGTH:g} m (the run ends within 0.3 m of the end)")

@@ -416,3 +416,39 @@ def test_a_replay_ends_when_its_client_goes(app):
         assert any("took over" in x.get("body", "") for x in b.notifications)
     finally:
         leave(app, b)
+
+
+# ------------------------------------------------------------------ 9. paths by mistake
+def test_paths_users_make_by_mistake_are_refused_or_kept_whole(app):
+    driver, d_id = join(app)
+    a = app.actions
+    try:
+        before = app.runner.snapshot.path
+        far = "x,y\n" + "".join(f"{1e9 + 0.1 * i},{1e9}\n" for i in range(50))
+        for name, content, words in [
+                ("far.csv", far, "from the origin"),
+                ("tiny.csv", "x,y\n0,0\n0.08,0\n", "at least 1 m"),
+                ("long.csv", "x,y\n" + "".join(f"{-900 + 0.4 * i},0\n" for i in range(4501))
+                 + "".join(f"{900 - 0.4 * i},0.4\n" for i in range(4501)), "more than")]:
+            driver.upload("Upload CSV (x,y)", name, [content.encode()], transfer=name)
+            wait_for(lambda n=name, w=words: any(n in x.get("body", "") and w in x["body"]
+                                                 for x in driver.notifications),
+                     what=f"{name} to be refused")
+        assert app.runner.snapshot.path is before
+        # Two clicks 4 px apart (8 cm): refused, the drawing is kept.
+        a.draw_start(d_id)
+        a.draw_click(d_id, (0.0, 0.0, 5.0), (0.0, 0.0, -1.0))
+        a.draw_click(d_id, (0.08, 0.0, 5.0), (0.0, 0.0, -1.0))
+        with pytest.raises(ValueError, match="at least 1 m"):
+            a.draw_finish(d_id)
+        assert app.drawer.active and len(app.drawer.points) == 2
+        # A sharp U-turn in three clicks keeps its turn (a loop at the far corner).
+        a.draw_clear(d_id)
+        for x, y in ((0.0, 0.0), (1.5, 0.0), (0.05, 0.07)):
+            a.draw_click(d_id, (x, y, 5.0), (0.0, 0.0, -1.0))
+        path = a.draw_finish(d_id)
+        assert path.length > 3.0 and app.runner.snapshot.path is path
+        assert any("loops around it" in n for n in app.drawer.notes)
+        assert app.runner.alive and not app.ui_errors
+    finally:
+        leave(app, driver)
