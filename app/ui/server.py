@@ -76,7 +76,8 @@ class App:
             self.sessions_dir.mkdir(parents=True, exist_ok=True)
             self.new_recording()
         self.verbose = verbose
-        with self._quiet(), self.access.serving():
+        # viser's banner shows links without the token: not printed when tokens are on
+        with self._quiet(banner=not self.access.required), self.access.serving():
             self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         try:
             self._check_server(port)
@@ -160,10 +161,11 @@ class App:
         with self._quiet():
             self.server.stop()
 
-    def _quiet(self):
+    def _quiet(self, banner: bool = True):
         """viser prints a banner and "Server stopped" to stdout whatever ``verbose`` says;
-        without ``verbose`` they go nowhere (``bench --json`` prints one JSON object)."""
-        return (contextlib.nullcontext() if self.verbose
+        without ``verbose`` (or ``banner``) they go nowhere (``bench --json`` prints one
+        JSON object)."""
+        return (contextlib.nullcontext() if self.verbose and banner
                 else contextlib.redirect_stdout(io.StringIO()))
 
     def _initial_camera(self) -> None:
