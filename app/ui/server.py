@@ -216,8 +216,7 @@ class App:
         ended = self.holdings.release(old) if old is not None else []
         if old is not None:
             self.actions.drop_drafts(old)
-            with self._panels_lock:
-                self._click_cbs.pop(old, None)
+            self.enable_clicks(old, False)
         with self._panels_lock:
             new_panel = self.panels.get(new) if new is not None else None
             old_panel = self.panels.get(old) if old is not None else None
