@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         from app.evaluate import table_main
 
         table_main(["--controller", "policy", "--policy", str(out / "policy.pt"),
-                    "--out", str(out / "table_policy.json"), "--no-progress"])
+                    "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
         results = json.loads((out / "table_policy.json").read_text())["results"]
     from app.rl.train import git_commit
 
