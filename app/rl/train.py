@@ -28,6 +28,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from app.layouts import CRITIC, LAYOUTS, layout
+from app.paths import straight
 from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
 from app.task import REWARDS
@@ -333,6 +334,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
                    help="the actor's inputs: the paper node's 17, or 'preview' (26)")
     p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
+    p.add_argument("--paths", choices=("routes", "straight"), default="routes",
+                   help="training paths: generated routes (default), or a straight line (the "
+                        "sanity task: PPO must solve it in minutes)")
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
@@ -347,6 +351,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--learning-rate", type=float, default=PPOConfig.learning_rate)
     p.add_argument("--schedule", choices=("adaptive", "fixed"), default=PPOConfig.schedule)
     p.add_argument("--entropy", type=float, default=PPOConfig.entropy_coef)
+    p.add_argument("--std-scale", type=float, default=1.0,
+                   help="scale the initial action std (e.g. 0.5 to fine-tune a warm start)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
@@ -364,9 +370,12 @@ def main(argv: list[str]) -> int:
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
-                      action_noise=args.action_noise, backend=args.backend),
+                      action_noise=args.action_noise, backend=args.backend,
+                      **({"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
+                          "heading_offset": 0.05} if args.paths == "straight" else {})),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
-                      entropy_coef=args.entropy, save_interval=args.save_interval),
+                      entropy_coef=args.entropy, save_interval=args.save_interval,
+                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std)),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
