@@ -17,28 +17,9 @@ import numpy as np
 
 from app.control.base import ControlInput, Controller
 from app.control.policy import PolicyController, PolicyError
+from app.control.policy import first_line as _first_line
 from app.limits import POLICY_MAX_BYTES
 from app.safefiles import FileRefused, check_input
-from app.task import OBS_DIM
-
-
-def _first_line(exc: BaseException) -> str:
-    """The line of an exception that says what went wrong (TorchScript puts a traceback of
-    the scripted code first and the error itself last)."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    if not lines:
-        return type(exc).__name__
-    line = lines[-1] if "TorchScript interpreter" in lines[0] else lines[0]
-    return line[:160]
-
-
-def _describe(out) -> str:
-    if isinstance(out, tuple | list):
-        return f"a {type(out).__name__} of {len(out)} values"
-    if isinstance(out, dict):
-        return f"a dict (keys {', '.join(map(str, list(out)[:4]))})"
-    shape = getattr(out, "shape", None)
-    return f"shape {tuple(shape)}" if shape is not None else f"a {type(out).__name__}"
 
 
 def load_policy(file: str | Path) -> PolicyController:
@@ -51,20 +32,7 @@ def load_policy(file: str | Path) -> PolicyController:
             raise PolicyError(f"{path}: no policy file (train one with `python -m app train`)"
                               ) from None
         raise PolicyError(str(exc)) from None
-    try:
-        import torch
-
-        module = torch.jit.load(str(path), map_location="cpu")
-        module.eval()
-        with torch.inference_mode():
-            out = module(torch.zeros(1, OBS_DIM))
-    except Exception as exc:  # torch raises many kinds on a bad file
-        raise PolicyError(f"{path}: not a usable TorchScript policy ({_first_line(exc)})"
-                          ) from None
-    if not isinstance(out, torch.Tensor) or tuple(out.shape) != (1, 5):
-        raise PolicyError(f"{path}: the policy returns {_describe(out)}, expected one tensor "
-                          f"of shape (1, 5)")
-    return PolicyController(module, str(path))
+    return PolicyController.load(path)
 
 
 class GuardedPolicy(Controller):
@@ -75,6 +43,8 @@ class GuardedPolicy(Controller):
     def __init__(self, inner: PolicyController):
         self.inner = inner
         self.source = inner.source
+        self.layout = inner.layout
+        self.follower_conversion = inner.follower_conversion
 
     def reset(self) -> None:
         self.inner.reset()
@@ -82,6 +52,8 @@ class GuardedPolicy(Controller):
     def act(self, inp: ControlInput) -> np.ndarray:
         try:
             out = self.inner.act(inp)
+        except PolicyError as exc:
+            raise PolicyError(f"{exc} (at t = {inp.time:.2f} s)") from None
         except Exception as exc:
             raise PolicyError(f"{self.source}: the policy failed at t = {inp.time:.2f} s "
                               f"({type(exc).__name__}: {_first_line(exc)})") from None

@@ -23,6 +23,17 @@ class PolicyError(ValueError):
     """A missing or unusable policy file (one line, names the file)."""
 
 
+def first_line(exc: BaseException) -> str:
+    """The line of an exception that says what went wrong (TorchScript puts a traceback of
+    the scripted code first and the error itself last)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    line = lines[-1] if "TorchScript interpreter" in lines[0] or "Traceback" in lines[0] \
+        else lines[0]
+    return line[:160]
+
+
 def card_layout(policy_file: Path) -> ObsLayout | None:
     """The layout named by the card beside ``policy_file``, if there is one."""
     for name, key in (("policy.json", "layout"), ("layout.json", None)):
@@ -63,8 +74,8 @@ class PolicyController(Controller):
             module = torch.jit.load(str(path), map_location="cpu")
             module.eval()
         except Exception as exc:  # torch raises many kinds on a bad file
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise PolicyError(f"{path}: not a usable TorchScript policy ({first[:120]})") from None
+            raise PolicyError(f"{path}: not a usable TorchScript policy ({first_line(exc)})"
+                              ) from None
         if lay is None:
             n = _input_count(module, torch)
             lay = layout_for_inputs(n) if n else None
@@ -83,15 +94,20 @@ class PolicyController(Controller):
                 out = self.module(torch.as_tensor(x, dtype=torch.float32).reshape(1, -1))
         except Exception as exc:
             raise PolicyError(f"{self.source}: the policy failed on a {self.layout.dim}-input "
-                              f"observation ({str(exc).strip()[:100]})") from None
+                              f"observation ({first_line(exc)})") from None
         if not isinstance(out, torch.Tensor):
-            raise PolicyError(f"{self.source}: the policy returns {type(out).__name__}, "
-                              f"expected a tensor of 5 values")
+            kind = type(out).__name__
+            raise PolicyError(f"{self.source}: the policy returns a {kind}, expected one "
+                              f"tensor of 5 values")
         return out.numpy().reshape(-1).astype(float)
 
     def act(self, inp: ControlInput) -> np.ndarray:
         extra = inp.extra if inp.extra is not None else np.zeros(9)
-        return sanitize_action(self._forward(self.layout.assemble(inp.obs, extra)))
+        out = self._forward(self.layout.assemble(inp.obs, extra))
+        if out.shape != (5,) or not np.isfinite(out).all():
+            raise PolicyError(f"{self.source}: the policy returned {out.tolist()[:6]}, "
+                              f"expected 5 finite numbers")
+        return sanitize_action(out)
 
 
 def _input_count(module, torch) -> int | None:
