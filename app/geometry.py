@@ -117,8 +117,11 @@ def paper_node_follower_speed(ego, follower, rel) -> float:
 
     Not the SE(2) adjoint: ``((v_fx + v_fy) - (B + D)) / (A + C)`` with d = yaw_e - yaw_f,
     A = cos d, C = sin(-d) and B, D the w_f terms of DESIGN.md ("The paper's real-robot
-    node"). The paper's training environment uses the same formula, clamped to +/-0.5 m/s;
-    it is singular where cos d + sin(-d) = 0 (d = 135 deg), where this returns 0.
+    node"). Not clamped, as the node sends it (the robots' firmware limits it to its own
+    +/-1 m/s); the paper's training environment clamped it to +/-0.5 m/s, and a policy
+    trained with that clamp learns to lean on it: in the node it then drives the follower
+    faster than in training (measured here: CTE RMSE 0.032 in training's loop, 0.135 in
+    the node). It is singular where cos d + sin(-d) = 0 (d = 135 deg), where this returns 0.
     """
     xe, ye, yaw_e = ego
     xf, yf, yaw_f = follower
@@ -131,7 +134,7 @@ def paper_node_follower_speed(ego, follower, rel) -> float:
     den = a + c
     if abs(den) < 1e-6:
         return 0.0
-    return max(-0.5, min(0.5, ((v_fx + v_fy) - (b + dd)) / den))
+    return ((v_fx + v_fy) - (b + dd)) / den
 
 
 FOLLOWER_CONVERSIONS = ("adjoint", "paper_node")
