@@ -17,7 +17,7 @@ from app.episode import Episode, sim_config_for
 from app.paths import Path, straight
 from app.sim.world import World
 from app.task import TaskConfig
-from app.ui.runner import JOINTS, RunnerError
+from app.ui.runner import RunnerError
 from app.ui.teleop import TeleopConfig, TeleopController
 from tests.support import FakeClock, advance_runner, caught_up, wait_for
 
@@ -140,7 +140,7 @@ def test_snapshot_is_a_copy(runner):
     wait_for(lambda: runner.snapshot.time > 0.3)
     assert np.array_equal(snap.payload_pos, pos)
     assert runner.snapshot.payload_pos[0] > pos[0]
-    assert snap.joints.shape == (2, len(JOINTS))
+    assert snap.qpos.shape == (runner.world.model.nq,)
 
 
 def test_a_dropped_payload_pauses_and_says_why(runner):

@@ -506,7 +506,7 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
     runner = SimRunner(Path.from_file(STRAIGHT))
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        scene = SceneView(server, PathDrawer())
+        scene = SceneView(server, PathDrawer(), runner.world.model)
         shown = []
 
         def show(snap):
@@ -522,7 +522,9 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
         panel.seek(1.5)
         snap = shown[-1]
         assert snap.mode == "replay" and snap.time == pytest.approx(1.5)
-        np.testing.assert_allclose(snap.bases[0][:3], s.ego[74, :3])
+        np.testing.assert_allclose(snap.planar[0], s.ego[74, [0, 1, 5]])
+        ego = server.scene.get_handle_by_name("/ego/base_link")
+        np.testing.assert_allclose(ego.position, s.ego[74, :3], atol=1e-9)
         np.testing.assert_allclose(snap.planar[2], s.payload[74, [0, 1, 5]])
         assert snap.ground_friction == pytest.approx(0.6) and len(snap.bumps) == 1
         n = len(shown)

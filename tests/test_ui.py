@@ -19,7 +19,6 @@ from app.paths import MAX_PATH_BYTES, Path
 from app.ui.actions import UserError
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer, ground_point
-from app.ui.runner import JOINTS
 from app.ui.server import App, main
 from app.ui.wsclient import BackgroundClients
 from tests.support import FakeClock, advance_runner, run_until, wait_for
@@ -68,30 +67,6 @@ def connect(app, n_before: int) -> tuple[BackgroundClients, int]:
 
 
 # ------------------------------------------------------------------------------- scene
-def test_robot_view_matches_the_urdf_kinematics():
-    import yourdfpy
-
-    from app.ui.robot_view import RobotView
-
-    server = viser.ViserServer(port=0, verbose=False)
-    try:
-        view = RobotView(server, "/r", JOINTS)
-        q = np.array([0.7, -1.4, 2.0, 0.5, -1.0, -0.3])
-        view.update((1.0, 2.0, 0.4), (1.0, 0.0, 0.0, 0.0), q)
-        urdf = yourdfpy.URDF.load(str(ROOT / "assets/diablo/diablo.urdf"))
-        urdf.update_cfg(q)
-        for name in JOINTS:
-            j = urdf.joint_map[name]
-            T = urdf.get_transform(j.child, j.parent)
-            frame = view._joint_frames[name]
-            R = viser.transforms.SO3(frame.wxyz).as_matrix()
-            assert np.allclose(R, T[:3, :3], atol=1e-9), name
-            assert np.allclose(frame.position, T[:3, 3], atol=1e-9), name
-        assert np.allclose(view.frame.position, (1.0, 2.0, 0.4))
-    finally:
-        server.stop()
-
-
 def test_ground_point_and_drawer():
     assert ground_point((0, 0, 5), (0.6, 0.0, -0.8)) == pytest.approx((3.75, 0.0))
     assert ground_point((0, 0, 5), (0, 0, 1)) is None  # looking up
@@ -143,11 +118,11 @@ def test_second_client_sees_the_current_state_and_must_take_control(app):
         try:
             # It sees the world as it is now: the robots where they are, the settings.
             def near():
-                got = c2.stats[0].positions.get("/ego")
-                now = app.runner.snapshot.bases[0][:3]
+                got = c2.stats[0].positions.get("/ego/base_link")
+                now = app.runner.snapshot.planar[0]
                 return got is not None and np.hypot(got[0] - now[0], got[1] - now[1]) < 0.05
             wait_for(near, what="the late client to receive the ego's current pose")
-            assert app.runner.snapshot.bases[0][0] > 0.4
+            assert app.runner.snapshot.planar[0][0] > 0.4
             panel2 = app.panels[second]
             wait_for(lambda: panel2.ground_mu.value == pytest.approx(0.4),
                      what="its friction slider to show 0.4")
@@ -417,7 +392,7 @@ def test_drag_handle_drives_payload_drag_pushes_camera_follows(clocked_app):
     try:
         a = app.actions
         a.set_mode(cid, "manual")
-        e = runner.snapshot.bases[0]
+        e = runner.snapshot.planar[0]
         grab = (e[0], e[1], 0.75)
 
         def drag(phase, dx=0.0, dy=0.0, who=cid):
@@ -484,12 +459,13 @@ def test_scene_puts_every_link_where_mujoco_has_it(runner):
     runner.pause().result(5)
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        view = SceneView(server, PathDrawer())
+        view = SceneView(server, PathDrawer(), runner.world.model)
         snap = runner.snapshot
         assert view.sync(snap, runner.trail())
         d, m = runner.world.data, runner.world.model
         # mj_step leaves xpos one physics step behind qpos: recompute (on the physics thread).
         runner.call(lambda r: mujoco.mj_kinematics(r.world.model, r.world.data))
+        assert np.array_equal(snap.qpos, d.qpos)
 
         def world_pose(name: str) -> np.ndarray:
             T = np.eye(4)
@@ -556,13 +532,17 @@ def test_another_source_can_take_over_the_scene(app):
 
     app.pause_live_scene()
     ui_passes(2, "a UI pass after the pause")  # one that began before it has finished
-    frozen = replace(app.runner.snapshot, seq=10**9, mode="replay",
-                     bases=app.runner.snapshot.bases + [[0, 3.0, 0, 0, 0], [0, 3.0, 0, 0, 0]])
+    live = app.runner.snapshot
+    qpos = live.qpos.copy()
+    for a in app.runner.world.layout.base:
+        qpos[a + 1] += 3.0  # both robots 3 m to the left
+    frozen = replace(live, seq=10**9, mode="replay", qpos=qpos)
     app.show_snapshot(frozen)
-    ego = app.server.scene.get_handle_by_name("/ego")
-    assert ego.position[1] == pytest.approx(frozen.bases[0][1])
+    ego = app.server.scene.get_handle_by_name("/ego/base_link")
+    y = qpos[app.runner.world.layout.base[0] + 1]
+    assert ego.position[1] == pytest.approx(y)
     ui_passes(5, "UI passes while the live run goes on")
-    assert ego.position[1] == pytest.approx(frozen.bases[0][1])  # the live scene held off
+    assert ego.position[1] == pytest.approx(y)  # the live scene held off
     app.resume_live_scene()
-    wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.bases[0][1]) < 0.05,
+    wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.planar[0][1]) < 0.05,
              what="the live scene to come back")

@@ -222,8 +222,8 @@ def test_browser_walkthrough(app):
             # 4. Hold W: every keydown, auto-repeats included, refreshes the 0.5 s drive;
             #    releasing stops it. (The swiftshader page is too slow here to hold a key at
             #    a real repeat rate; test_ui.py holds the drive at 10 Hz server-side.)
-            yaw = app.runner.snapshot.bases[0][3]
-            x0 = app.runner.snapshot.bases[0][:2].copy()
+            yaw = app.runner.snapshot.planar[0][2]
+            x0 = app.runner.snapshot.planar[0][:2].copy()
             drives = []
             real_drive = app.actions.drive
 
@@ -250,7 +250,7 @@ def test_browser_walkthrough(app):
                 advance_runner(runner, clock, 0.5)  # the ramp down
             finally:
                 app.actions.drive = real_drive
-            moved = app.runner.snapshot.bases[0][:2] - x0
+            moved = app.runner.snapshot.planar[0][:2] - x0
             assert moved @ np.array([math.cos(yaw), math.sin(yaw)]) > 0.08
             assert not app.ui_errors, app.ui_errors
             assert app.runner.alive

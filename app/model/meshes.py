@@ -3,8 +3,9 @@
 Each mesh is written in its URDF link frame (x forward, y left, z up; see
 :mod:`app.model.urdf`) and is symmetric in y, so the left and right links share one file and
 the lateral placement lives in the URDF visual origins. The meshes are binary STL: they carry
-no colour; the URDF materials colour them (yourdfpy paints each STL's face colours from the
-visual's material, and viser's ``ViserUrdf`` sends those colours on).
+no colour; the URDF materials colour them. :mod:`app.model.scene` keeps the URDF visuals as
+non-colliding mesh geoms of the MuJoCo model (coloured from the materials), and the browser
+draws those geoms.
 
 Run ``python -m app.model.meshes`` to write ``assets/diablo/meshes/*.stl`` and the URDF.
 """

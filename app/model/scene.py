@@ -1,5 +1,11 @@
 """Build the MuJoCo scene: ground, two Diablos from the project URDF, a payload, a bump pool.
 
+The compiled model is the one description of the robots: what is simulated and what the
+browser draws. MuJoCo drops URDF visuals by default; here they are kept, as mesh geoms that
+never collide (``contype = conaffinity = 0``) in their own group, :data:`VISUAL_GROUP`; the
+collision primitives go to :data:`COLLISION_GROUP`. Body masses and inertias come from the
+URDF's inertials, so the visuals change nothing in the dynamics.
+
 ``mujoco.MjSpec`` adds what the URDF cannot say:
 
 * the pitch lock of the paper's simulator: the base gets slide x/y/z, yaw and roll joints
@@ -22,10 +28,13 @@ import mujoco
 import numpy as np
 
 from app.model import dimensions as D
-from app.model.urdf import URDF_PATH
+from app.model.urdf import ASSETS, URDF_PATH
 
 ROBOTS = ("ego", "follower")
 TIMESTEP = 0.005
+
+# Geom groups: what the browser draws (VISUAL_GROUP) and what only collides.
+VISUAL_GROUP, COLLISION_GROUP = 2, 3
 
 # Collision bits.
 BIT_WORLD, BIT_WHEEL, BIT_TORSO, BIT_BAR, BIT_PAYLOAD = 1, 2, 4, 8, 16
@@ -39,6 +48,8 @@ BUMP_PARK_Z = -5.0
 
 GROUND_FRICTION = 0.8
 PAYLOAD_FRICTION = 0.6
+PAYLOAD_RGBA = (0.80, 0.59, 0.33, 1.0)
+BUMP_RGBA = (0.98, 0.78, 0.16, 1.0)
 
 
 @dataclass(frozen=True)
@@ -72,13 +83,33 @@ def payload_spec(name: str) -> PayloadSpec:
                          f"{', '.join(PAYLOADS)} or a custom size and mass") from None
 
 
+def bump_mocap_pose(x: float, y: float, yaw: float, height: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Position and quaternion of a bump's mocap body: the buried cylinder's axis under
+    (x, y), ``height`` of it above the ground, turned by ``yaw`` (the direction of travel)."""
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), float(yaw))
+    return np.array([x, y, height - BUMP_RADIUS], dtype=float), quat
+
+
 def box_inertia(mass: float, size) -> np.ndarray:
     x, y, z = size
     return mass / 12 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
 
 
+def _urdf_with_visuals() -> str:
+    """The project URDF with MuJoCo's extension that keeps the visual meshes (resolved from
+    the assets folder, since the XML is parsed from a string)."""
+    tag = '<robot name="diablo">'
+    text = URDF_PATH.read_text()
+    if tag not in text:
+        raise ValueError(f"{URDF_PATH}: no {tag} element")
+    ext = f'<mujoco><compiler discardvisual="false" meshdir="{ASSETS}"/></mujoco>'
+    return text.replace(tag, tag + ext, 1)
+
+
 def _robot_spec() -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(URDF_PATH))
+    spec = mujoco.MjSpec.from_string(_urdf_with_visuals())
     base = spec.body("base_link")
     for name, kind, axis in (
         ("x", mujoco.mjtJoint.mjJNT_SLIDE, (1, 0, 0)),
@@ -88,6 +119,10 @@ def _robot_spec() -> mujoco.MjSpec:
         ("roll", mujoco.mjtJoint.mjJNT_HINGE, (1, 0, 0)),
     ):
         base.add_joint(name=name, type=kind, axis=axis)
+    for geom in spec.geoms:
+        if geom.type == mujoco.mjtGeom.mjGEOM_MESH:  # a visual: drawn, never touches
+            geom.contype = geom.conaffinity = 0
+            geom.group = VISUAL_GROUP
     # Name the URDF's unnamed collision geoms and set their contact bits.
     for body_name, geom_name, contype, conaffinity in (
         ("base_link", "torso", BIT_TORSO, BIT_WORLD | BIT_TORSO),
@@ -96,9 +131,11 @@ def _robot_spec() -> mujoco.MjSpec:
         ("wheel_left", "wheel_left", BIT_WHEEL, BIT_WORLD),
         ("wheel_right", "wheel_right", BIT_WHEEL, BIT_WORLD),
     ):
-        geom = spec.body(body_name).geoms[0]
+        (geom,) = [g for g in spec.body(body_name).geoms
+                   if g.type != mujoco.mjtGeom.mjGEOM_MESH]
         geom.name = geom_name
         geom.contype, geom.conaffinity = contype, conaffinity
+        geom.group = COLLISION_GROUP
         geom.priority = 0
         geom.friction = [0.1, 0.005, 0.0001]
     for side in ("left", "right"):
@@ -135,7 +172,7 @@ def build_spec(payload: PayloadSpec = PAYLOADS["S1"], spacing: float = 0.55) -> 
         bump.add_geom(name=f"bump{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                       size=[BUMP_RADIUS, 0.5, 0], quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0],
                       contype=BIT_WORLD, conaffinity=0, priority=1,
-                      friction=[GROUND_FRICTION, 0.005, 0.0001], rgba=[0.9, 0.75, 0.1, 1])
+                      friction=[GROUND_FRICTION, 0.005, 0.0001], rgba=list(BUMP_RGBA))
 
     # The base's slide joints measure from the body's own position, so the robots are
     # attached at the origin and qpos holds the absolute pose (World.reset places them).
@@ -150,7 +187,7 @@ def build_spec(payload: PayloadSpec = PAYLOADS["S1"], spacing: float = 0.55) -> 
     body.add_geom(name="payload", type=mujoco.mjtGeom.mjGEOM_BOX, size=half.tolist(),
                   mass=payload.mass, contype=BIT_PAYLOAD,
                   conaffinity=BIT_WORLD | BIT_TORSO | BIT_BAR, priority=1,
-                  friction=[PAYLOAD_FRICTION, 0.005, 0.0001], rgba=[0.75, 0.5, 0.3, 1])
+                  friction=[PAYLOAD_FRICTION, 0.005, 0.0001], rgba=list(PAYLOAD_RGBA))
     return spec
 
 

@@ -53,7 +53,7 @@ def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz=(0.0, 0.0, 0.
 def _visual(link: str, mesh: str, color: str, xyz=(0.0, 0.0, 0.0),
             rpy=(0.0, 0.0, 0.0)) -> str:
     # A unique visual name that differs from every link name: yourdfpy names the scene graph
-    # node of a visual after it, and viser's ViserUrdf breaks if that equals a link's node.
+    # node of a visual after it, and MuJoCo names the visual's mesh geom after it.
     name = f"{link}_{Path(mesh).stem}_visual"
     return (
         f'    <visual name="{name}"><origin xyz="{_f(*xyz)}" rpy="{_f(*rpy)}"/>'

@@ -6,13 +6,17 @@
     replay.duration                  # s
     len(replay)                      # frames (one per 50 Hz sample)
     f = replay.frame_at(12.3)        # the frame shown at t = 12.3 s (scrubbing)
-    f.ego, f.follower, f.payload     # (x, y, z, roll, pitch, yaw) to place the bodies
+    f.qpos                           # MuJoCo's qpos: the scene draws it via mj_kinematics
+    f.ego, f.follower, f.payload     # (x, y, z, roll, pitch, yaw)
     replay.scene_at(12.3)            # path points, bumps, payload size, frictions then
     replay.events_between(12.0, 12.3)
 
-The replay never steps physics: it poses the recorded bodies. ``scene_at`` rebuilds what the
-scene looked like at a time from the header and the recorded events (paths, bumps, payload
-size and frictions), so a panel can redraw the path and bumps when the user scrubs.
+The replay never steps physics: a frame's ``qpos`` goes through ``mj_kinematics`` in the same
+scene code that draws the live simulation. Files without recorded qpos (format version 1)
+get one built from the recorded poses and leg heights (wheels unturned). ``scene_at``
+rebuilds what the scene looked like at a time from the header and the recorded events
+(paths, bumps, payload size and frictions), so a panel can redraw the path and bumps when
+the user scrubs.
 """
 
 from __future__ import annotations
@@ -20,10 +24,21 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from functools import lru_cache
 
+import mujoco
 import numpy as np
 
+from app.model import dimensions as D
+from app.model.scene import build_model
 from app.session.format import Event, Session, load_session
+from app.sim.layout import QposLayout
+
+
+@lru_cache(maxsize=1)
+def _model() -> mujoco.MjModel:
+    """The scene's model, for its qpos layout and rest pose (the same for every payload)."""
+    return build_model()
 
 
 @dataclass(frozen=True)
@@ -43,6 +58,7 @@ class Frame:
     progress: float
     leg: np.ndarray  # (2,) leg height targets
     dropped: bool
+    qpos: np.ndarray  # MuJoCo's qpos of the scene model
 
 
 class Replay:
@@ -106,7 +122,15 @@ class Replay:
                      cmd_follower=s.cmd_follower[index], paper_cte=float(e[0]),
                      paper_he=float(e[1]), geo_cte=float(e[2]), geo_he=float(e[3]),
                      progress=float(s.progress[index]), leg=s.leg[index],
-                     dropped=bool(s.dropped[index]))
+                     dropped=bool(s.dropped[index]), qpos=self.qpos(index))
+
+    def qpos(self, index: int) -> np.ndarray:
+        """MuJoCo's qpos at frame ``index``: built from the recorded poses and legs."""
+        s = self.session
+        m = _model()
+        legs = [float(v) if math.isfinite(v) else D.LEG_MAX for v in s.leg[index]]
+        return QposLayout.of(m).qpos_from_poses(m.qpos0, s.ego[index], s.follower[index],
+                                                s.payload[index], legs)
 
     def index_at(self, t: float) -> int:
         """The last frame at or before ``t`` (clamped to the first and last frames)."""

@@ -19,6 +19,7 @@ from app import geometry
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
+from app.sim.layout import QposLayout
 from app.sim.lowlevel import (
     LowLevelConfig,
     RobotFirmware,
@@ -121,9 +122,11 @@ class Bump:
 
 @dataclass
 class WorldState:
-    """A snapshot; poses are (x, y, z, roll, pitch, yaw) in the world frame."""
+    """A snapshot; poses are (x, y, z, roll, pitch, yaw) in the world frame; ``qpos`` is a
+    copy of MuJoCo's (what the browser draws, through ``mj_kinematics``)."""
 
     time: float
+    qpos: np.ndarray
     ego: np.ndarray
     follower: np.ndarray
     payload: np.ndarray
@@ -167,14 +170,11 @@ class World:
         m = self.model
         self.lowlevel_config = lowlevel or LowLevelConfig()
         self.firmware = [RobotFirmware(self.lowlevel_config, CONTROL_DT) for _ in ROBOTS]
-        self._base_qadr = np.array(
-            [m.jnt_qposadr[m.joint(f"{r}/x").id] for r in ROBOTS])  # x y z yaw roll
-        self._leg_qadr = np.array([[m.jnt_qposadr[m.joint(f"{r}/{j}_{s}").id]
-                                    for s in ("left", "right") for j in ("hip", "knee")]
-                                   for r in ROBOTS])
-        self._wheel_dadr = np.array([[m.jnt_dofadr[m.joint(f"{r}/wheel_{s}").id]
-                                      for s in ("left", "right")] for r in ROBOTS])
-        self._payload_qadr = m.jnt_qposadr[m.joint("payload").id]
+        self.layout = QposLayout.of(m)
+        self._base_qadr = np.array(self.layout.base)  # x y z yaw roll
+        self._leg_qadr = np.array(self.layout.legs)
+        self._wheel_dadr = np.array(self.layout.wheel_dofs)
+        self._payload_qadr = self.layout.payload
         self._payload_body = m.body("payload").id
         self._payload_geom = m.geom("payload").id
         self._ground_geoms = [m.geom("ground").id] + [m.geom(f"bump{i}").id
@@ -394,7 +394,8 @@ class World:
                 on[r] = bool(np.isin(other, self._robot_geoms[r]).any())
             ground = bool(np.isin(other, self._ground_geoms).any())
         self._state = WorldState(
-            time=float(d.time), ego=robots[0], follower=robots[1], payload=payload,
+            time=float(d.time), qpos=q.copy(), ego=robots[0], follower=robots[1],
+            payload=payload,
             wheel_speeds=d.qvel[self._wheel_dadr].copy(), leg_lengths=lengths,
             body_twists=self._twists.copy(), dropped_lateral=self._dropped_lateral,
             payload_on=on, dropped=bool(payload[2] < DROP_Z or ground))
@@ -485,8 +486,7 @@ class World:
         m.geom_rbound[g] = math.hypot(scene.BUMP_RADIUS, b.length / 2)
         m.geom_aabb[g, 3:] = [scene.BUMP_RADIUS, scene.BUMP_RADIUS, b.length / 2]
         mid = self._bump_mocap[i]
-        d.mocap_pos[mid] = [b.x, b.y, b.height - scene.BUMP_RADIUS]
-        d.mocap_quat[mid] = [math.cos(b.yaw / 2), 0, 0, math.sin(b.yaw / 2)]
+        d.mocap_pos[mid], d.mocap_quat[mid] = scene.bump_mocap_pose(b.x, b.y, b.yaw, b.height)
         self._state = None
 
     def remove_bump(self, bump_id: int) -> None:

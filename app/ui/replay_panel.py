@@ -13,7 +13,8 @@ Wiring, in the app (one panel per client, or one shared)::
 The panel lists ``*.session.jsonl`` files, opens one with :class:`~app.session.replay.Replay`,
 plays it (0.25x-4x) or scrubs it with a timeline slider, and turns each frame into a
 :class:`~app.ui.runner.Snapshot` (:func:`snapshot_from_frame`: the live snapshot with the
-recorded poses, legs, wheels, errors, path, bumps and frictions) that it hands to ``show``.
+recorded qpos, errors, path, bumps and frictions) that it hands to ``show``, which draws it
+through the same scene code as the live simulation.
 While a replay is open the app should stop syncing live snapshots (``on_open`` /
 ``on_close``). The download buttons export the selected session as MCAP, ROS 1 bag or CSV
 and send the file to the browser; a session still being recorded is refused with a message.
@@ -29,36 +30,19 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from app.model import dimensions as D
 from app.paths import Path
-from app.session.messages import quaternion
 from app.session.replay import Replay
-from app.sim.lowlevel import leg_joint_targets
 
 PLAY_HZ = 25.0
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 REPLAY_PATH_VERSION = -1_000_000  # negative versions never collide with the live runner's
 
 
-def wheel_angles(replay: Replay) -> np.ndarray:
-    """(N, 2 robots, 2 wheels) wheel angles integrated from the executed twists."""
-    s = replay.session
-    dt = 1.0 / replay.rate_hz
-    out = np.zeros((len(s), 2, 2))
-    for r, tw in enumerate((s.exec_ego, s.exec_follower)):
-        tw = np.nan_to_num(tw)
-        half = 0.5 * D.TRACK_WIDTH * tw[:, 1]
-        out[:, r, 0] = np.cumsum((tw[:, 0] - half) / D.WHEEL_RADIUS * dt)
-        out[:, r, 1] = np.cumsum((tw[:, 0] + half) / D.WHEEL_RADIUS * dt)
-    return out
-
-
 class FrameCache:
-    """Per-replay data that :func:`snapshot_from_frame` needs (wheel angles, Path objects)."""
+    """Per-replay data that :func:`snapshot_from_frame` needs (Path objects)."""
 
     def __init__(self, replay: Replay):
         self.replay = replay
-        self.wheels = wheel_angles(replay)
         self._paths: dict[int, tuple[Path, int]] = {}
 
     def path_at(self, t: float, fallback: Path) -> tuple[Path, int]:
@@ -76,13 +60,6 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
     replay = cache.replay
     f = replay.frame(index)
     scene = replay.scene_at(f.t)
-    joints = np.zeros((2, 6))
-    for r, leg in enumerate(f.leg):
-        j1, j2 = leg_joint_targets(float(leg) if np.isfinite(leg) else D.LEG_MAX)
-        wl, wr = cache.wheels[index, r]
-        joints[r] = [j1, j2, wl, j1, j2, wr]
-    bases = np.array([[p[0], p[1], p[2], p[5], p[3]] for p in (f.ego, f.follower)])
-    q = quaternion(*f.payload[3:6])
     path, version = cache.path_at(f.t, template.path)
     size = scene["payload_size"] or template.payload_size
     bumps = tuple((b.get("id", i), b["x"], b["y"], b["yaw"], b["height"], b["length"])
@@ -90,9 +67,7 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
     progress = f.progress if np.isfinite(f.progress) else 0.0
     return replace(
         template, seq=seq, time=f.t, steps=index + 1, running=False, mode="replay",
-        pause_reason="replay", bases=bases, joints=joints,
-        payload_pos=np.array(f.payload[:3]), payload_wxyz=np.array([q["w"], q["x"], q["y"],
-                                                                    q["z"]]),
+        pause_reason="replay", qpos=f.qpos, payload_pos=np.array(f.payload[:3]),
         payload_size=tuple(size), planar=np.array([[p[0], p[1], p[5]] for p in
                                                    (f.ego, f.follower, f.payload)]),
         command=np.array(f.action), ego_twist=tuple(f.cmd_ego),

@@ -49,7 +49,6 @@ NOISE_SIGMA = 0.05  # the paper's observation and action noise
 HISTORY_SECONDS = 60.0
 TRAIL_SPACING = 0.02  # m between trail points
 TRAIL_POINTS = 3000
-JOINTS = ("hip_left", "knee_left", "wheel_left", "hip_right", "knee_right", "wheel_right")
 ROBOTS = ("ego", "follower")
 PUSH_STIFFNESS = 150.0  # N/m of the mouse spring
 PUSH_DAMPING = 20.0  # N s/m
@@ -72,11 +71,9 @@ class Snapshot:
     speed: float
     mode: str
     pause_reason: str
-    # Poses: bases (x, y, z, yaw, roll), joints in URDF order (JOINTS), payload pos + wxyz.
-    bases: np.ndarray  # (2, 5)
-    joints: np.ndarray  # (2, 6)
+    # What the scene draws (through mj_kinematics) and the poses the panels show.
+    qpos: np.ndarray  # MuJoCo's, as of this moment
     payload_pos: np.ndarray  # (3,)
-    payload_wxyz: np.ndarray  # (4,)
     payload_size: tuple[float, float, float]
     payload_mass: float
     payload_name: str
@@ -161,13 +158,6 @@ class _Ring:
         return np.concatenate([self.data[self.i:], self.data[:self.i]])
 
 
-def _quat_yaw_roll(yaw: float, roll: float) -> np.ndarray:
-    """wxyz of Rz(yaw) Rx(roll) (the base's joint order: yaw, then roll)."""
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    return np.array([cy * cr, cy * sr, sy * sr, sy * cr])
-
-
 def _finite(value, name: str) -> float:
     try:
         v = float(value)
@@ -225,12 +215,6 @@ class SimRunner:
             self._mode = "baseline"
         self.episode = Episode(self.world, path, self.controllers[self._mode], self.task_config)
         self._leg = [resolve_height(config.height)] * 2
-        m = self.world.model
-        self._joint_qadr = np.array([[m.jnt_qposadr[m.joint(f"{r}/{j}").id] for j in JOINTS]
-                                     for r in ROBOTS])
-        self._base_qadr = np.array([m.jnt_qposadr[m.joint(f"{r}/x").id] for r in ROBOTS])
-        self._payload_qadr = int(m.jnt_qposadr[m.joint("payload").id])
-        self._payload_body = int(m.body("payload").id)
         self._last_step = None
         self._async_policy = load_policy_async and policy_file is not None
         self._record_history()
@@ -458,13 +442,7 @@ class SimRunner:
 
     def _publish(self) -> None:
         w = self.world
-        d = w.data
         s = w.state()
-        q = d.qpos
-        bases = np.empty((2, 5))
-        for i, a in enumerate(self._base_qadr):
-            bases[i] = q[a:a + 5]
-        a = self._payload_qadr
         r = self.episode.last
         info = self._last_step.info if self._last_step is not None else None
         spec = w.config.payload_spec()
@@ -474,8 +452,7 @@ class SimRunner:
         self._snapshot = Snapshot(
             seq=self._seq, time=w.time, steps=self.episode.steps, running=self._running,
             speed=self._speed, mode=self._mode, pause_reason=self._pause_reason,
-            bases=bases, joints=q[self._joint_qadr].copy(), payload_pos=q[a:a + 3].copy(),
-            payload_wxyz=q[a + 3:a + 7].copy(), payload_size=tuple(spec.size),
+            qpos=s.qpos, payload_pos=s.payload[:3].copy(), payload_size=tuple(spec.size),
             payload_mass=float(spec.mass), payload_name=spec.name,
             planar=w.planar_poses(),
             command=(self._last_step.command.copy() if self._last_step is not None
@@ -816,14 +793,4 @@ class SimRunner:
         p["point"] = point
 
 
-def bump_pose(x: float, y: float, yaw: float, height: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre and wxyz of a bump's buried cylinder (axis across the travel direction)."""
-    c = np.array([x, y, height - model_scene.BUMP_RADIUS])
-    # Rz(yaw) Rx(90 deg): the cylinder's z axis becomes the horizontal yaw + 90 deg axis.
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    h = math.sqrt(0.5)
-    return c, np.array([cy * h, cy * h, sy * h, sy * h])
-
-
-__all__ = ["SimRunner", "Snapshot", "RunnerError", "MODES", "MODE_LABELS", "JOINTS",
-           "bump_pose", "EXTERNAL_REASON"]
+__all__ = ["SimRunner", "Snapshot", "RunnerError", "MODES", "MODE_LABELS", "EXTERNAL_REASON"]

@@ -1,9 +1,11 @@
 """The shared 3D scene and its sync from a :class:`~app.ui.runner.Snapshot`.
 
-Everyone sees the same scene (server-scoped nodes). :meth:`SceneView.sync` is called by the
-UI thread at up to 50 Hz and sends only what changed: the robots' and the payload's poses
-every new physics state; the path, bumps, payload box and drawing preview when their
-version changes; the trail at 5 Hz.
+Everyone sees the same scene (server-scoped nodes). The robots, the payload and the bumps
+are the MuJoCo model's own geoms (:class:`~app.ui.model_scene.ModelScene`), posed from the
+snapshot's ``qpos`` through ``mj_kinematics``: live and in replay alike. :meth:`SceneView.sync`
+is called by the UI thread at up to 50 Hz and sends only what changed, in one atomic
+update: the bodies' poses every new physics state; the path, bumps, payload box and drawing
+preview when their version changes; the trail at 5 Hz.
 """
 
 from __future__ import annotations
@@ -11,32 +13,24 @@ from __future__ import annotations
 import math
 import time
 
+import mujoco
 import numpy as np
 import viser
 
+from app.model import scene as model_scene
 from app.ui.drawing import PathDrawer
-from app.ui.robot_view import RobotView, load_urdf
-from app.ui.runner import JOINTS, Snapshot, bump_pose
+from app.ui.model_scene import ModelScene
+from app.ui.runner import Snapshot
 
 PATH_COLOR = (40, 110, 220)
 DRAFT_COLOR = (230, 60, 60)
 PREVIEW_COLOR = (240, 150, 40)
 TRAIL_COLOR = (30, 170, 90)
-PAYLOAD_COLOR = (205, 150, 85)
-BUMP_COLOR = (250, 200, 40)
 HANDLE_COLOR = (255, 120, 0)
 MAX_PATH_SEGMENTS = 4000
 MAX_WAYPOINT_MARKS = 300
 TRAIL_PERIOD = 0.2  # s
 HANDLE_HEIGHT = 0.75  # m above the ground
-BUMP_POOL = 8
-
-
-def base_wxyz(yaw: float, roll: float) -> np.ndarray:
-    """wxyz of Rz(yaw) Rx(roll), the base's joint order."""
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    return np.array([cy * cr, cy * sr, sy * sr, sy * cr])
 
 
 def _segments(points: np.ndarray, z: float, max_segments: int) -> np.ndarray:
@@ -50,7 +44,7 @@ def _segments(points: np.ndarray, z: float, max_segments: int) -> np.ndarray:
 
 
 class SceneView:
-    def __init__(self, server: viser.ViserServer, drawer: PathDrawer):
+    def __init__(self, server: viser.ViserServer, drawer: PathDrawer, model: mujoco.MjModel):
         self.server = server
         self.drawer = drawer
         sc = server.scene
@@ -59,16 +53,13 @@ class SceneView:
                     plane_color=(236, 238, 240), plane_opacity=1.0, shadow_opacity=0.2,
                     cell_color=(205, 208, 212), section_color=(160, 165, 172),
                     position=(0.0, 0.0, -0.001))
-        urdf = load_urdf()
-        self.robots = [RobotView(server, "/ego", JOINTS, urdf),
-                       RobotView(server, "/follower", JOINTS, urdf)]
-        self.payload: viser.BoxHandle | None = None
-        self._payload_size = None
+        self.bodies = ModelScene(server, model)
+        self._payload_geom = self.bodies.model.geom("payload").id
+        self._announced = None  # the payload node last handed to on_payload_created
         self.nearest = sc.add_icosphere("/nearest", radius=0.035, color=(220, 40, 40),
                                         position=(0.0, 0.0, 0.01))
         self.handle = sc.add_icosphere("/drive_handle", radius=0.07, color=HANDLE_COLOR,
                                        opacity=0.85, visible=False)
-        self._bump_nodes: dict[int, tuple] = {}
         self._bump_key = None
         self._path_version = -1
         self._draft_version = -1
@@ -80,16 +71,17 @@ class SceneView:
         self.updates = 0  # scene syncs that sent new poses
 
     # -------------------------------------------------------------------- parts
-    def _sync_payload(self, snap: Snapshot) -> None:
-        if self.payload is None or self._payload_size != snap.payload_size:
-            self.payload = self.server.scene.add_box(
-                "/payload", color=PAYLOAD_COLOR, dimensions=snap.payload_size,
-                position=snap.payload_pos, wxyz=snap.payload_wxyz)
-            self._payload_size = snap.payload_size
+    @property
+    def payload(self) -> viser.SceneNodeHandle:
+        return self.bodies.handles[self._payload_geom]
+
+    def _sync_bodies(self, snap: Snapshot) -> None:
+        view = self.bodies
+        view.set_geom_size("payload", np.asarray(snap.payload_size) / 2)
+        if self.payload is not self._announced:
+            self._announced = self.payload
             self.on_payload_created(self.payload)
-        else:
-            self.payload.position = snap.payload_pos
-            self.payload.wxyz = snap.payload_wxyz
+        view.update(snap.qpos)
 
     def on_payload_created(self, handle) -> None:
         """Hook: the panels attach the mouse-spring drag here (the box is re-created when
@@ -117,25 +109,20 @@ class SceneView:
                          position=(*pts[-1], 0.01))
 
     def _sync_bumps(self, snap: Snapshot) -> None:
+        """The model's pool of bump bodies: placed, sized and shown as the snapshot says."""
         key = snap.bumps
         if key == self._bump_key:
             return
         self._bump_key = key
-        sc = self.server.scene
-        live = {b[0] for b in key}
-        for i in list(self._bump_nodes):
-            if i not in live:
-                self._bump_nodes.pop(i)[1].remove()
-        for i, x, y, yaw, h, length in key:
-            spec = (x, y, yaw, h, length)
-            old = self._bump_nodes.get(i)
-            if old is not None and old[0] == spec:
-                continue
-            centre, wxyz = bump_pose(x, y, yaw, h)
-            node = sc.add_cylinder(f"/bumps/{i}", radius=0.25, height=length,
-                                   color=BUMP_COLOR, position=centre, wxyz=wxyz,
-                                   radial_segments=48)
-            self._bump_nodes[i] = (spec, node)
+        view = self.bodies
+        live = {b[0]: b for b in key}
+        for i in range(model_scene.BUMP_POOL):
+            bump = live.get(i)
+            view.set_visible(f"bump{i}", bump is not None)
+            if bump is not None:
+                _, x, y, yaw, height, length = bump
+                view.set_mocap(f"bump{i}", *model_scene.bump_mocap_pose(x, y, yaw, height))
+                view.set_geom_size(f"bump{i}", (model_scene.BUMP_RADIUS, length / 2, 0.0))
 
     def _sync_draft(self) -> None:
         d = self.drawer
@@ -199,22 +186,21 @@ class SceneView:
         self._bump_key = None
         self._trail_n = None
         self._trail_t = 0.0
+        self.bodies.resend()
 
     # -------------------------------------------------------------------- sync
     def sync(self, snap: Snapshot, trail: np.ndarray | None = None) -> bool:
         """Bring the scene up to ``snap``; returns whether new poses were sent."""
         with self.server.atomic():
             self._sync_path(snap)
-            self._sync_bumps(snap)
             self._sync_draft()
             if trail is not None:
                 self.sync_trail(trail)
             if snap.seq == self._seq:
                 return False
             self._seq = snap.seq
-            for view, base, joints in zip(self.robots, snap.bases, snap.joints, strict=True):
-                view.update(base[:3], base_wxyz(base[3], base[4]), joints)
-            self._sync_payload(snap)
+            self._sync_bumps(snap)
+            self._sync_bodies(snap)
             i = min(snap.nearest, len(snap.path.points) - 1)
             self.nearest.position = (*snap.path.points[i], 0.012)
             manual = snap.mode == "manual"
@@ -222,7 +208,7 @@ class SceneView:
                 self.handle.visible = manual
                 self._handle_visible = manual
             if manual:
-                e = snap.bases[0]
+                e = snap.planar[0]
                 self.handle.position = (e[0], e[1], HANDLE_HEIGHT)
             self._sync_push(snap)
         self.updates += 1

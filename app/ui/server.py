@@ -63,7 +63,7 @@ class App:
         self.lock = ControlLock()
         self.drawer = PathDrawer()
         self.actions = Actions(self.runner, self.lock, self.drawer, paths_dir)
-        self.scene = SceneView(self.server, self.drawer)
+        self.scene = SceneView(self.server, self.drawer, self.runner.world.model)
         self.scene.on_payload_created = self._attach_push
         self.panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
@@ -204,7 +204,7 @@ class App:
             if event.phase == "end":
                 self.actions.release(cid)
                 return
-            yaw = self.runner.snapshot.bases[0][3]
+            yaw = self.runner.snapshot.planar[0][2]
             dx = event.end_position[0] - event.start_position[0]
             dy = event.end_position[1] - event.start_position[1]
             fwd = (dx * math.cos(yaw) + dy * math.sin(yaw)) / HANDLE_RANGE

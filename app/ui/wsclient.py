@@ -25,7 +25,7 @@ import websockets
 import zstandard
 
 POSE_TYPES = ("SetPositionMessage", "SetOrientationMessage")
-ROBOT_NODES = ("/ego", "/follower", "/payload")
+ROBOT_NODES = ("/ego/base_link", "/follower/base_link", "/payload")
 
 
 def decode_frame(raw: bytes) -> list[dict]:
