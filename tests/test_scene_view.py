@@ -112,3 +112,54 @@ def test_qpos_from_recorded_poses_round_trips():
         assert np.allclose(q[base:base + 2], world.data.qpos[base:base + 2])
         assert np.allclose(q[list(layout.legs[r])], world.data.qpos[list(layout.legs[r])],
                            atol=2e-3)
+
+
+def _drawn_poses(server: viser.ViserServer, view) -> dict[str, np.ndarray]:
+    """World pose and visibility of every drawn geom's node."""
+    out = {}
+    for g in view.geoms:
+        name = view.geom_node(g)
+        body = view.frames[int(view.model.geom_bodyid[g])]
+        out[name] = (_world_pose(server, name), bool(body.visible))
+    return out
+
+
+def test_a_replay_frame_is_the_live_frame_it_recorded(tmp_path):
+    from app.paths import Path, straight
+    from app.session.recorder import Recorder
+    from app.session.replay import Replay
+    from app.ui.drawing import PathDrawer
+    from app.ui.replay_panel import FrameCache, snapshot_from_frame
+    from app.ui.runner import SimRunner
+    from app.ui.scene import SceneView
+
+    runner = SimRunner(Path(straight(5.0), "straight"))  # not started: commands run here
+    runner.set_mode("baseline").result()
+    runner.set_leg_height("mid", "follower").result()
+    runner.add_bump_ahead(1.0).result()
+    runner.set_payload(None, size=(1.5, 0.12, 0.05), mass=1.5).result()
+    server = viser.ViserServer(port=0, verbose=False)
+    try:
+        scene = SceneView(server, PathDrawer(), runner.world.model)
+        recorder = Recorder(tmp_path / "run.session.jsonl")
+        runner.call(lambda r: recorder.attach(r.episode))
+        live = {}
+        for k in range(40):
+            runner.step_once().result()
+            scene.sync(runner.snapshot)
+            if k % 13 == 0:
+                live[k] = _drawn_poses(server, scene.bodies)
+        recorder.close()
+        cache = FrameCache(Replay.load(tmp_path / "run.session.jsonl"))
+        assert not cache.replay.warnings
+        for k, want in live.items():
+            scene.sync(snapshot_from_frame(cache, k, runner.snapshot, seq=10**9 + k))
+            got = _drawn_poses(server, scene.bodies)
+            assert got.keys() == want.keys()
+            assert [n for n, (_, shown) in got.items() if "bump" in n and shown] == ["/bump0/bump0"]
+            assert np.allclose(scene.payload.dimensions, (1.5, 0.12, 0.05))
+            for name, (T, visible) in want.items():
+                assert got[name][1] == visible, name
+                assert np.allclose(got[name][0], T, atol=1e-6), (k, name)
+    finally:
+        server.stop()

@@ -323,7 +323,7 @@ def test_truncated_session_loads_what_is_complete(good_session, tmp_path, cut):
                                 b'"e":[0,0,0,0,0,0],"f":[0,0,0,0,0,0],"p":[0,0,0,0,0,0],'
                                 b'"err":[0,0,0,0]}'] + lines[5:], r"line 6: field 'a'"),
     (lambda lines: [b'{"hello": 1}'] + lines[1:], r"line 1: not a diablo-pair session"),
-    (lambda lines: [lines[0].replace(b'"version":1', b'"version":99')] + lines[1:],
+    (lambda lines: [lines[0].replace(b'"version":2', b'"version":99')] + lines[1:],
      r"version 99 is newer"),
     (lambda lines: [b"\x89PNG\r\n\x1a\n\x00\x00garbage"], r"line 1: not a diablo-pair"),
     (lambda lines: [], r"empty file"),
@@ -481,6 +481,38 @@ def test_replay_api(good_session):
     assert replay.path_at(0.5).shape[1] == 2 and replay.header["controller"] == "baseline"
 
 
+def test_sessions_carry_qpos_and_version_1_files_still_load(good_session, tmp_path):
+    s = load_session(good_session)
+    assert s.header["version"] == 2 and s.header["model"]["nq"] == s.qpos.shape[1]
+    assert np.isfinite(s.qpos).all()
+    replay = Replay.load(good_session)
+    assert not replay.warnings
+    np.testing.assert_array_equal(replay.frame(50).qpos, s.qpos[50])
+    # The same recording as version 1 wrote it: no qpos, no model in the header.
+    lines = good_session.read_text().splitlines()
+    head = json.loads(lines[0])
+    head["version"] = 1
+    del head["model"]
+    old = [json.dumps(head)]
+    for line in lines[1:]:
+        obj = json.loads(line)
+        obj.pop("q", None)
+        old.append(json.dumps(obj))
+    v1 = tmp_path / "v1.session.jsonl"
+    v1.write_text("\n".join(old) + "\n")
+    s1 = load_session(v1)
+    assert s1.qpos is None and len(s1) == len(s)
+    f = Replay.load(v1).frame(50)
+    # Built from the poses and legs: close to the recorded qpos, but for the wheel angles
+    # (not in version 1 files) and the legs (targets, not measured angles).
+    layout = World().layout
+    wheels = [a for pair in layout.wheels for a in pair]
+    legs = [a for four in layout.legs for a in four]
+    rest = np.setdiff1d(np.arange(len(f.qpos)), wheels + legs)
+    np.testing.assert_allclose(f.qpos[rest], s.qpos[50][rest], atol=1e-5)
+    np.testing.assert_allclose(f.qpos[legs], s.qpos[50][legs], atol=0.02)
+
+
 def test_idle_session_has_no_motion(tmp_path):
     ep = _episode(controller=IdleController())
     with Recorder(tmp_path / "idle.session.jsonl") as rec:
@@ -524,7 +556,7 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
         assert snap.mode == "replay" and snap.time == pytest.approx(1.5)
         np.testing.assert_allclose(snap.planar[0], s.ego[74, [0, 1, 5]])
         ego = server.scene.get_handle_by_name("/ego/base_link")
-        np.testing.assert_allclose(ego.position, s.ego[74, :3], atol=1e-9)
+        np.testing.assert_allclose(ego.position, s.ego[74, :3], atol=1e-6)
         np.testing.assert_allclose(snap.planar[2], s.payload[74, [0, 1, 5]])
         assert snap.ground_friction == pytest.approx(0.6) and len(snap.bumps) == 1
         n = len(shown)

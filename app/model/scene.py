@@ -21,6 +21,7 @@ mass and size) is a model field edit on this one compiled model, so the state is
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -193,3 +194,17 @@ def build_spec(payload: PayloadSpec = PAYLOADS["S1"], spacing: float = 0.55) -> 
 
 def build_model(payload: PayloadSpec = PAYLOADS["S1"], spacing: float = 0.55) -> mujoco.MjModel:
     return build_spec(payload, spacing).compile()
+
+
+def kinematic_hash(model: mujoco.MjModel) -> str:
+    """sha256 of what places the drawn geoms: the body tree, the joints and where each geom
+    sits on its body (not sizes: the payload's and the bumps' change while running). Two
+    models with the same hash draw the same scene from the same qpos."""
+    h = hashlib.sha256()
+    for name in ("body_parentid", "body_pos", "body_quat", "jnt_type", "jnt_bodyid",
+                 "jnt_qposadr", "jnt_pos", "jnt_axis", "geom_type", "geom_bodyid",
+                 "geom_group", "geom_pos", "geom_quat", "mesh_vertnum"):
+        a = np.ascontiguousarray(getattr(model, name))
+        h.update(name.encode())
+        h.update(a.astype(a.dtype.newbyteorder("<")).tobytes())
+    return h.hexdigest()

@@ -3,12 +3,14 @@
 Line 1 is the header, then one line per 50 Hz sample and one per event, in the order they
 happened, and a footer line when the recording was closed cleanly::
 
-    {"k":"header","format":"diablo-pair-session","version":1,"rate_hz":50, "t0_unix":...,
-     "config":{SimConfig}, "path":{"points":[[x,y],...],"source":...}, "controller":...,
-     "bumps":[...], "leg":[ego,follower], ...}
+    {"k":"header","format":"diablo-pair-session","version":2,"rate_hz":50, "t0_unix":...,
+     "config":{SimConfig}, "model":{"nq":29,"sha256":...,"build":{...}},
+     "path":{"points":[[x,y],...],"source":...}, "controller":..., "bumps":[...],
+     "leg":[ego,follower], ...}
     {"k":"s","i":0,"t":0.02,"st":0.02,"w":1700000000.1,"a":[5],"ce":[v,w],"cf":[v,w],
      "xe":[v,w],"xf":[v,w],"lat":0.0,"e":[x,y,z,roll,pitch,yaw],"f":[6],"p":[6],
-     "err":[paper_cte,paper_he,geo_cte,geo_he],"n":12,"pr":0.31,"o":[17],"leg":[2],"d":0}
+     "err":[paper_cte,paper_he,geo_cte,geo_he],"n":12,"pr":0.31,"o":[17],"leg":[2],"d":0,
+     "q":[nq]}
     {"k":"e","i":57,"t":1.14,"kind":"mode","data":{"controller":"policy"}}
     {"k":"end","samples":3000,"events":4,"dropped_samples":0,"t":60.0,"wall":...}
 
@@ -16,6 +18,12 @@ happened, and a footer line when the recording was closed cleanly::
 sample and carries on across resets (``st`` is the simulator's own clock). A crash leaves at
 most a truncated last line; :func:`load_session` loads everything before it and warns.
 Anything else that does not parse is an error naming the file and the line.
+
+Version 2 added ``q``, MuJoCo's ``qpos`` of the scene model, and the header's ``model`` (its
+``nq``, a hash of what places the drawn geoms and the build config), so a replay draws
+exactly what was simulated. Version 1 files (no ``q``) still load; ``Session.qpos`` is then
+None and the replay rebuilds qpos from the poses. Samples fed by value (the ROS bridge) have
+no ``q`` either.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 FORMAT = "diablo-pair-session"
-VERSION = 1
+VERSION = 2
 SESSION_SUFFIX = ".session.jsonl"
 
 # Sample keys -> (length, description). Length 0: a scalar.
@@ -58,6 +66,8 @@ SAMPLE_FIELDS: dict[str, tuple[int, str]] = {
     "d": (0, "1 if the payload is dropped"),
 }
 REQUIRED = ("t", "a", "ce", "cf", "e", "f", "p", "err")
+QPOS_KEY = "q"  # MuJoCo's qpos, header["model"]["nq"] numbers (version 2)
+QPOS_DESCRIPTION = "MuJoCo qpos of the scene model (header model.nq numbers; version 2)"
 _VECTORS = {k: n for k, (n, _) in SAMPLE_FIELDS.items() if n}
 
 
@@ -101,6 +111,7 @@ class Session:
     obs: np.ndarray  # (N, 17)
     leg: np.ndarray  # (N, 2)
     dropped: np.ndarray  # (N,) bool
+    qpos: np.ndarray | None = None  # (N, nq); None without recorded qpos (version 1)
     events: list[Event] = field(default_factory=list)
     footer: dict | None = None
     warnings: list[str] = field(default_factory=list)
@@ -202,10 +213,8 @@ def _scalar(value, key: str, where: str) -> float:
     return float(value)
 
 
-def load_session(file: str | os.PathLike) -> Session:
-    """Load a session file. A truncated last line (a crash) is skipped with a warning in
-    ``session.warnings``; any other damage raises :class:`SessionError`."""
-    path = FsPath(file)
+def _read(path: FsPath) -> tuple[list[bytes], bool]:
+    """The file's lines and whether it ends with a newline."""
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -220,17 +229,21 @@ def load_session(file: str | os.PathLike) -> Session:
     ends_with_newline = raw.endswith(b"\n")
     if ends_with_newline:
         lines.pop()  # the empty piece after the final newline
-    warnings: list[str] = []
+    return lines, ends_with_newline
 
-    def parse(lineno: int, data: bytes):
-        try:
-            return json.loads(data.decode("utf-8"))
-        except UnicodeDecodeError:
-            return ValueError("not UTF-8 text")
-        except json.JSONDecodeError as exc:
-            return exc
 
-    header = parse(1, lines[0])
+def _parse(data: bytes):
+    """A line's JSON value, or the exception that says why it is not JSON."""
+    try:
+        return json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        return ValueError("not UTF-8 text")
+    except json.JSONDecodeError as exc:
+        return exc
+
+
+def _header(path: FsPath, lines: list[bytes], ends_with_newline: bool) -> dict:
+    header = _parse(lines[0])
     if isinstance(header, Exception) or not isinstance(header, dict):
         if len(lines) == 1 and not ends_with_newline and lines[0].lstrip().startswith(b"{"):
             raise SessionError(f"{path} line 1: truncated header (the recording stopped "
@@ -246,9 +259,61 @@ def load_session(file: str | os.PathLike) -> Session:
     if version > VERSION:
         raise SessionError(f"{path}: session format version {version} is newer than this app "
                            f"reads (version {VERSION}); update the app")
+    return header
 
-    cols: dict[str, list] = {k: [] for k in SAMPLE_FIELDS}
-    events: list[Event] = []
+
+def _nq(header: dict) -> int:
+    """Length of the samples' qpos (0: the file has none, as in version 1)."""
+    nq = (header.get("model") or {}).get("nq", 0)
+    return nq if isinstance(nq, int) and nq > 0 else 0
+
+
+class _Columns:
+    """Samples and events as they are read, line by line."""
+
+    def __init__(self, nq: int):
+        self.nq = nq
+        self.cols: dict[str, list] = {k: [] for k in SAMPLE_FIELDS}
+        self.qpos: list[list[float]] = []
+        self.events: list[Event] = []
+
+    def sample(self, obj: dict, where: str) -> None:
+        for key in REQUIRED:
+            if key not in obj:
+                raise SessionError(f"{where}: sample without field {key!r}")
+        for key, (n, _) in SAMPLE_FIELDS.items():
+            v = obj.get(key)
+            if n:
+                self.cols[key].append(_vector(v, n, key, where) if v is not None
+                                      else [math.nan] * n)
+            else:
+                self.cols[key].append(_scalar(v, key, where))
+        if self.nq:
+            v = obj.get(QPOS_KEY)
+            self.qpos.append(_vector(v, self.nq, QPOS_KEY, where) if v is not None
+                             else [math.nan] * self.nq)
+
+    def event(self, obj: dict, where: str) -> None:
+        ev_kind = obj.get("kind")
+        if not isinstance(ev_kind, str):
+            raise SessionError(f"{where}: event without a kind")
+        ev_data = obj.get("data") or {}
+        if not isinstance(ev_data, dict):
+            raise SessionError(f"{where}: event data must be an object")
+        self.events.append(Event(_scalar(obj.get("t", 0.0), "t", where),
+                                 int(_scalar(obj.get("i", len(self.cols["t"])), "i", where)),
+                                 ev_kind, ev_data))
+
+    def arr(self, key: str) -> np.ndarray:
+        n = SAMPLE_FIELDS[key][0]
+        count = len(self.cols["t"])
+        a = np.asarray(self.cols[key], dtype=float)
+        return a.reshape(count, n) if n else a.reshape(count)
+
+
+def _body(path: FsPath, lines: list[bytes], ends_with_newline: bool, cols: _Columns,
+          warnings: list[str]) -> dict | None:
+    """Read the lines after the header into ``cols``; returns the footer (None if absent)."""
     footer = None
     unknown: set[str] = set()
     last = len(lines)
@@ -257,7 +322,7 @@ def load_session(file: str | os.PathLike) -> Session:
         where = f"{path} line {lineno}"
         if not data.strip():
             continue
-        obj = parse(lineno, data)
+        obj = _parse(data)
         if isinstance(obj, Exception) or not isinstance(obj, dict):
             if lineno == last and (not ends_with_newline or not data.strip(b"\x00")
                                    or data.startswith(b"{")):
@@ -271,26 +336,9 @@ def load_session(file: str | os.PathLike) -> Session:
             raise SessionError(f"{where}: data after the end-of-recording line")
         kind = obj.get("k")
         if kind == "s":
-            for key in REQUIRED:
-                if key not in obj:
-                    raise SessionError(f"{where}: sample without field {key!r}")
-            for key, (n, _) in SAMPLE_FIELDS.items():
-                v = obj.get(key)
-                if n:
-                    cols[key].append(_vector(v, n, key, where) if v is not None
-                                     else [math.nan] * n)
-                else:
-                    cols[key].append(_scalar(v, key, where))
+            cols.sample(obj, where)
         elif kind == "e":
-            ev_kind = obj.get("kind")
-            if not isinstance(ev_kind, str):
-                raise SessionError(f"{where}: event without a kind")
-            ev_data = obj.get("data") or {}
-            if not isinstance(ev_data, dict):
-                raise SessionError(f"{where}: event data must be an object")
-            events.append(Event(_scalar(obj.get("t", 0.0), "t", where),
-                                int(_scalar(obj.get("i", len(cols["t"])), "i", where)),
-                                ev_kind, ev_data))
+            cols.event(obj, where)
         elif kind == "end":
             footer = obj
         elif kind == "header":
@@ -299,20 +347,27 @@ def load_session(file: str | os.PathLike) -> Session:
             unknown.add(str(kind))
     if unknown:
         warnings.append(f"{path}: ignored lines of unknown kind {sorted(unknown)}")
+    return footer
+
+
+def load_session(file: str | os.PathLike) -> Session:
+    """Load a session file. A truncated last line (a crash) is skipped with a warning in
+    ``session.warnings``; any other damage raises :class:`SessionError`."""
+    path = FsPath(file)
+    lines, ends_with_newline = _read(path)
+    header = _header(path, lines, ends_with_newline)
+    cols = _Columns(_nq(header))
+    warnings: list[str] = []
+    footer = _body(path, lines, ends_with_newline, cols, warnings)
     if footer is None and not warnings:
         warnings.append(f"{path}: no end-of-recording line (the recording is still running "
                         f"or was interrupted); loaded what was written")
-
-    def arr(key, dtype=float):
-        n = SAMPLE_FIELDS[key][0]
-        a = np.asarray(cols[key], dtype=dtype)
-        return a.reshape(len(cols["t"]), n) if n else a.reshape(len(cols["t"]))
-
-    count = len(cols["t"])
-    idx = arr("i")
+    count = len(cols.cols["t"])
+    idx = cols.arr("i")
     if np.isnan(idx).any():
         idx = np.arange(count, dtype=float)
-    nearest = arr("n")
+    nearest = cols.arr("n")
+    arr = cols.arr
     return Session(
         file=path, header=header, t=arr("t"), sim_t=arr("st"), wall=arr("w"),
         action=arr("a"), cmd_ego=arr("ce"), cmd_follower=arr("cf"), exec_ego=arr("xe"),
@@ -320,7 +375,9 @@ def load_session(file: str | os.PathLike) -> Session:
         payload=arr("p"), errors=arr("err"),
         nearest=np.where(np.isnan(nearest), -1, nearest).astype(np.int64),
         progress=arr("pr"), obs=arr("o"), leg=arr("leg"), dropped=arr("d") > 0.5,
-        events=events, footer=footer, warnings=warnings)
+        qpos=(np.asarray(cols.qpos, dtype=float).reshape(count, cols.nq) if cols.nq
+              else None),
+        events=cols.events, footer=footer, warnings=warnings)
 
 
 # ------------------------------------------------------------------------- recording lock

@@ -35,8 +35,11 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from app.geometry import follower_command
+from app.model.scene import kinematic_hash
 from app.session.format import (
     FORMAT,
+    QPOS_DESCRIPTION,
+    QPOS_KEY,
     SAMPLE_FIELDS,
     VERSION,
     SessionBusy,
@@ -44,6 +47,7 @@ from app.session.format import (
     lock_for_recording,
 )
 
+QPOS_DIGITS = 8  # decimals of the recorded qpos (a replay draws it to 1e-8)
 WAKE_SAMPLES = 25  # wake the writer after this many samples (0.5 s of sim time)
 FSYNC_INTERVAL = 0.5  # s of wall time
 MAX_PENDING_EVENTS = 10_000
@@ -59,8 +63,8 @@ def _num(v: float, digits: int = 6) -> str:
     return repr(round(v, digits)) if math.isfinite(v) else "null"
 
 
-def _vec(values) -> str:
-    return "[" + ",".join([_num(v) for v in values]) + "]"
+def _vec(values, digits: int = 6) -> str:
+    return "[" + ",".join([_num(v, digits) for v in values]) + "]"
 
 
 def _config_dict(config) -> dict:
@@ -73,6 +77,13 @@ def _config_dict(config) -> dict:
 
 def _bumps(world) -> list[dict]:
     return [{"id": i, **asdict(b)} for i, b in sorted(world.bumps.items())]
+
+
+def _model(world) -> dict:
+    """The header's ``model``: what a replay needs to draw the recorded qpos."""
+    spec = world.config.payload_spec()
+    return {"nq": int(world.model.nq), "sha256": kinematic_hash(world.model),
+            "build": {"payload": asdict(spec), "spacing": world.config.spacing}}
 
 
 class Recorder:
@@ -165,7 +176,8 @@ class Recorder:
             "controller": controller, "config": _config_dict(config),
             "task": _config_dict(task), "path": {"points": points, "source": source},
             "bumps": list(bumps or []), "leg": list(leg) if leg is not None else None,
-            "fields": {k: d for k, (_, d) in SAMPLE_FIELDS.items()},
+            "fields": {**{k: d for k, (_, d) in SAMPLE_FIELDS.items()},
+                       QPOS_KEY: QPOS_DESCRIPTION},
         }
         if extra:
             head.update(extra)
@@ -185,7 +197,7 @@ class Recorder:
         self._legs = (w.firmware[0].leg_target, w.firmware[1].leg_target)
         self.begin(config=w.config, path=episode.path, controller=episode.controller.name,
                    bumps=_bumps(w), leg=list(self._legs), task=episode.task_config,
-                   extra={"lowlevel": asdict(w.lowlevel_config),
+                   extra={"lowlevel": asdict(w.lowlevel_config), "model": _model(w),
                           "initial": {"ego": s.ego.tolist(), "follower": s.follower.tolist(),
                                       "payload": s.payload.tolist()}})
         episode.add_listener(self)
@@ -210,7 +222,7 @@ class Recorder:
                float(lateral), [float(v) for v in ego], [float(v) for v in follower],
                [float(v) for v in payload], [float(v) for v in errors], int(nearest),
                float(progress), [math.nan] * 17 if obs is None else [float(v) for v in obs],
-               [float(v) for v in leg], bool(dropped))
+               [float(v) for v in leg], bool(dropped), None)
         self._push(("s", row), sample=True)
 
     def event(self, kind: str, **data) -> None:
@@ -240,7 +252,8 @@ class Recorder:
                s.payload.tolist(),
                [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
                 float(r.geo_he[0])], int(r.nearest[0]), float(r.progress[0]),
-               r.obs[0].tolist(), [fw[0].leg_target, fw[1].leg_target], s.dropped)
+               r.obs[0].tolist(), [fw[0].leg_target, fw[1].leg_target], s.dropped,
+               s.qpos.tolist())
         self._push(("s", row), sample=True)
         self._watch(w, s)
 
@@ -350,12 +363,13 @@ class Recorder:
     def _line(self, item) -> str:
         kind, v = item
         if kind == "s":
-            (i, t, st, w, a, ce, cf, xe, xf, lat, e, f, p, err, n, pr, o, leg, d) = v
+            (i, t, st, w, a, ce, cf, xe, xf, lat, e, f, p, err, n, pr, o, leg, d, q) = v
+            qpos = "" if q is None else f',"{QPOS_KEY}":{_vec(q, QPOS_DIGITS)}'
             return (f'{{"k":"s","i":{i},"t":{_num(t)},"st":{_num(st)},"w":{_num(w, 3)},'
                     f'"a":{_vec(a)},"ce":{_vec(ce)},"cf":{_vec(cf)},"xe":{_vec(xe)},'
                     f'"xf":{_vec(xf)},"lat":{_num(lat)},"e":{_vec(e)},"f":{_vec(f)},'
                     f'"p":{_vec(p)},"err":{_vec(err)},"n":{int(n)},"pr":{_num(pr)},'
-                    f'"o":{_vec(o)},"leg":{_vec(leg)},"d":{1 if d else 0}}}')
+                    f'"o":{_vec(o)},"leg":{_vec(leg)},"d":{1 if d else 0}{qpos}}}')
         if kind == "e":
             i, t, ev_kind, data = v
             return dumps({"k": "e", "i": i, "t": round(t, 6), "kind": ev_kind, "data": data})

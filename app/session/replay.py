@@ -11,9 +11,11 @@
     replay.scene_at(12.3)            # path points, bumps, payload size, frictions then
     replay.events_between(12.0, 12.3)
 
-The replay never steps physics: a frame's ``qpos`` goes through ``mj_kinematics`` in the same
-scene code that draws the live simulation. Files without recorded qpos (format version 1)
-get one built from the recorded poses and leg heights (wheels unturned). ``scene_at``
+The replay never steps physics: a frame's ``qpos`` (recorded since format version 2) goes
+through ``mj_kinematics`` in the same scene code that draws the live simulation, so it draws
+exactly what was simulated. Files without recorded qpos (version 1, the ROS bridge's) or
+recorded with a model of another layout get one built from the recorded poses and leg
+heights (wheels unturned). ``scene_at``
 rebuilds what the scene looked like at a time from the header and the recorded events
 (paths, bumps, payload size and frictions), so a panel can redraw the path and bumps when
 the user scrubs.
@@ -30,15 +32,17 @@ import mujoco
 import numpy as np
 
 from app.model import dimensions as D
-from app.model.scene import build_model
+from app.model.scene import build_model, kinematic_hash
 from app.session.format import Event, Session, load_session
 from app.sim.layout import QposLayout
 
 
 @lru_cache(maxsize=1)
-def _model() -> mujoco.MjModel:
-    """The scene's model, for its qpos layout and rest pose (the same for every payload)."""
-    return build_model()
+def _model() -> tuple[mujoco.MjModel, str]:
+    """The scene's model (its qpos layout and rest pose are the same for every payload) and
+    its :func:`~app.model.scene.kinematic_hash`."""
+    model = build_model()
+    return model, kinematic_hash(model)
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,24 @@ class Replay:
         self._paths = session.paths()
         self._events = sorted(session.events, key=lambda e: (e.t, e.index))
         self._event_t = np.array([e.t for e in self._events])
+        self._recorded_qpos = self._check_model()
+
+    def _check_model(self) -> bool:
+        """Whether the recorded qpos can be drawn with this app's model (a warning if not,
+        or if the model changed since)."""
+        s = self.session
+        if s.qpos is None:
+            return False
+        model, digest = _model()
+        recorded = s.header.get("model") or {}
+        if s.qpos.shape[1] != model.nq:
+            s.warnings.append(f"{s.file}: recorded with a model of {s.qpos.shape[1]} qpos "
+                              f"(this one has {model.nq}); drawn from the recorded poses")
+            return False
+        if recorded.get("sha256") not in (None, digest):
+            s.warnings.append(f"{s.file}: recorded with another version of the robot model; "
+                              f"drawn with this one")
+        return True
 
     @classmethod
     def load(cls, file: str | os.PathLike) -> Replay:
@@ -125,9 +147,12 @@ class Replay:
                      dropped=bool(s.dropped[index]), qpos=self.qpos(index))
 
     def qpos(self, index: int) -> np.ndarray:
-        """MuJoCo's qpos at frame ``index``: built from the recorded poses and legs."""
+        """MuJoCo's qpos at frame ``index``: as recorded, or built from the recorded poses
+        and legs when the file has none."""
         s = self.session
-        m = _model()
+        if self._recorded_qpos and np.isfinite(s.qpos[index]).all():
+            return s.qpos[index]
+        m, _ = _model()
         legs = [float(v) if math.isfinite(v) else D.LEG_MAX for v in s.leg[index]]
         return QposLayout.of(m).qpos_from_poses(m.qpos0, s.ego[index], s.follower[index],
                                                 s.payload[index], legs)
