@@ -46,10 +46,8 @@ def place_bumps(world: World, path: Path, layout: str, height: float = BUMP_HEIG
         raise ValueError(f"bumps: expected one of {', '.join(BUMP_LAYOUTS)}, got {layout!r}")
     ids = []
     for s in BUMP_LAYOUTS[layout]:
-        s = min(s, path.length)
-        x, y = path.point_at(s)
-        i = min(int(np.searchsorted(path.s, s)), len(path) - 1)
-        ids.append(world.add_bump(float(x), float(y), float(path.tangent_yaw[i]), height, 1.2))
+        x, y, yaw = path.pose_at(min(s, path.length))
+        ids.append(world.add_bump(x, y, yaw, height, 1.2))
     return ids
 
 

@@ -754,6 +754,13 @@ class Path:
         """Point(s) at arc length ``s`` (clamped to the path)."""
         return _interp_xy(self.s, self.points, np.clip(s, 0.0, self.length))
 
+    def pose_at(self, s: float) -> tuple[float, float, float]:
+        """``(x, y, yaw)`` at arc length ``s`` (clamped to the path): the point there and the
+        heading of the path at the first waypoint at or after it (where bumps go across)."""
+        x, y = self.point_at(s)
+        i = min(int(np.searchsorted(self.s, s)), len(self) - 1)
+        return float(x), float(y), float(self.tangent_yaw[i])
+
     def start_pose(self) -> tuple[float, float, float]:
         """``(x, y, yaw)`` of the first waypoint, heading along the first segment."""
         x, y = self.points[0]

@@ -406,3 +406,11 @@ def test_geometric_errors_beyond_the_end():
 def test_wrap_angle():
     a = paths.wrap_angle(np.array([0.0, math.pi + 0.1, -math.pi - 0.1, 7 * math.pi]))
     np.testing.assert_allclose(a, [0.0, -math.pi + 0.1, math.pi - 0.1, -math.pi], atol=1e-12)
+
+
+def test_pose_at_is_the_point_and_the_heading_there():
+    path = paths.Path(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [2.0, 1.0]]), "steps")
+    assert path.pose_at(0.0) == pytest.approx((0.0, 0.0, 0.0))
+    assert path.pose_at(1.0) == pytest.approx((1.0, 0.0, np.pi / 2))  # on the corner
+    assert path.pose_at(1.5) == pytest.approx((1.0, 0.5, 0.0))  # the next waypoint's heading
+    assert path.pose_at(99.0) == pytest.approx((2.0, 1.0, 0.0))  # clamped to the end

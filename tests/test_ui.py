@@ -504,7 +504,7 @@ def test_a_failing_controller_pauses_the_run_instead_of_killing_it(runner):
 
     def install(r):
         r.controllers["idle"] = Broken()
-        r._set_mode("idle")
+        r.switch_mode("idle")
 
     runner.call(install)
     runner.play().result(5)

@@ -423,3 +423,25 @@ def test_leg_height_changes_to_any_height_stay_stable(start):
         for _ in range(75):
             assert world.step(np.zeros(5)).physics_error is None
         assert abs(world.state().leg_lengths[0] - target).max() < 0.005
+
+
+def test_the_mouse_spring_belongs_to_the_world():
+    world = World()
+    m, d = world.model, world.data
+    payload = m.body("payload").id
+    p = world.state().payload[:3]
+    world.grab("payload", p)
+    world.pull(p + [0.0, 0.3, 0.0])
+    world.step(STOP)
+    assert d.xfrc_applied[payload, 1] > 10.0
+    assert np.count_nonzero(np.abs(d.xfrc_applied).sum(axis=1)) == 1  # only the payload
+    for _ in range(25):
+        world.step(STOP)
+    assert world.state().payload[1] > p[1] + 0.01  # pulled towards the target
+    world.release()
+    assert world.spring is None and not d.xfrc_applied.any()
+    with pytest.raises(ValueError, match="unknown body"):
+        world.grab("ground", p)
+    world.grab("ego", world.state().ego[:3])
+    world.reset()
+    assert world.spring is None and not world.data.xfrc_applied.any()

@@ -16,7 +16,7 @@ import numpy as np
 
 from app.control.base import ControlInput, Controller
 from app.layouts import ObsLayout, layout, layout_for_inputs
-from app.task import sanitize_action
+from app.task import OBS_DIM, sanitize_action
 
 
 class PolicyError(ValueError):
@@ -106,3 +106,21 @@ def _input_count(module, torch) -> int | None:
         except Exception:  # noqa: BLE001 - a shape mismatch, try the next size
             continue
     return None
+
+
+def load_policy(file: str | Path, warm_calls: int = 0
+                ) -> tuple[PolicyController | None, str | None]:
+    """``(controller, None)``, or ``(None, reason)`` with a one-line reason whatever went
+    wrong (a bad file, torch missing or broken). ``warm_calls`` runs the policy that many
+    times on a zero input: TorchScript optimises on the first calls (tens of ms), better
+    done here than in a real-time loop's first control periods."""
+    try:
+        ctrl = PolicyController.load(file)
+        warm = ControlInput(0.0, np.zeros((3, 3)), np.zeros(OBS_DIM), None)
+        for _ in range(warm_calls):
+            ctrl.act(warm)
+    except PolicyError as exc:
+        return None, str(exc)
+    except Exception as exc:  # noqa: BLE001 - torch missing or broken: still one line
+        return None, f"{file}: cannot load the policy ({exc})"
+    return ctrl, None

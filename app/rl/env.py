@@ -112,9 +112,7 @@ class WorldBatch:
         c, rng = self.config, self.rng
         path = self.path_objs[self.path_of[i]]
         s0 = rng.uniform(0.0, max(0.0, path.length - c.end_margin))
-        x, y = path.point_at(s0)
-        k = min(int(np.searchsorted(path.s, s0)), len(path) - 1)
-        yaw = path.tangent_yaw[k]
+        x, y, yaw = path.pose_at(s0)
         lat = rng.uniform(-c.lateral_offset, c.lateral_offset)
         x, y = x - math.sin(yaw) * lat, y + math.cos(yaw) * lat
         base = (1.75, 0.14, 0.06) if rng.random() >= c.s2_fraction else (1.0, 0.08, 0.2)

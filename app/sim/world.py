@@ -19,14 +19,10 @@ from app import geometry
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
+from app.sim.config import SimConfig, _check_friction, _float_list, resolve_height
 from app.sim.layout import QposLayout
-from app.sim.lowlevel import (
-    LowLevelConfig,
-    RobotFirmware,
-    leg_joint_targets,
-    measured_leg_length,
-    validate_leg_length,
-)
+from app.sim.lowlevel import LowLevelConfig, RobotFirmware, leg_joint_targets, measured_leg_length
+from app.sim.spring import Spring
 
 CONTROL_DT = 0.02
 DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
@@ -36,79 +32,6 @@ ROBOTS = scene.ROBOTS
 _LIMITS = ACTION_LIMITS.tolist()
 _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
               int(mujoco.mjtWarning.mjWARN_BADQVEL)]
-
-
-def _float_list(value, n: int, name: str) -> list[float]:
-    """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
-    try:
-        out = [float(v) for v in (value.ravel() if isinstance(value, np.ndarray) else value)]
-    except (TypeError, ValueError):
-        out = []
-    if len(out) != n or not all(math.isfinite(v) for v in out):
-        raise ValueError(f"{name}: need {n} finite numbers, got {value!r}")
-    return out
-
-
-def _check_friction(value: float, name: str) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 3.0):
-        raise ValueError(f"{name}: friction must be in (0, 3], got {value!r}")
-    return float(value)
-
-
-def resolve_height(value: float | str, name: str = "height") -> float:
-    if isinstance(value, str):
-        try:
-            return D.LEG_HEIGHTS[value]
-        except KeyError:
-            raise ValueError(f"{name}: expected 'max', 'mid' or metres, got {value!r}") from None
-    return validate_leg_length(value, name)
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything a reset needs. Start offsets are in the start frame (x along the path)."""
-
-    payload: str = "S1"
-    payload_size: tuple[float, float, float] | None = None  # overrides the named payload
-    payload_mass: float | None = None
-    payload_friction: float = scene.PAYLOAD_FRICTION
-    ground_friction: float = scene.GROUND_FRICTION
-    height: float | str = "max"
-    follower_height: float | str | None = None  # None: same as the ego
-    spacing: float = 0.55
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # payload centre x, y, yaw
-    ego_offset: tuple[float, float] = (0.0, 0.0)
-    follower_offset: tuple[float, float] = (0.0, 0.0)
-    actuator_delay: float = 0.0  # s, 0..0.02
-    roll_levelling: bool = True
-    dynamics: str = "paper"
-    seed: int = 0
-
-    def payload_spec(self) -> PayloadSpec:
-        base = scene.payload_spec(self.payload)
-        size = tuple(self.payload_size) if self.payload_size is not None else base.size
-        mass = self.payload_mass if self.payload_mass is not None else base.mass
-        name = base.name if (size, mass) == (base.size, base.mass) else "custom"
-        return PayloadSpec(size=size, mass=mass, name=name)
-
-    def validate(self) -> SimConfig:
-        self.payload_spec()
-        _check_friction(self.payload_friction, "payload_friction")
-        _check_friction(self.ground_friction, "ground_friction")
-        resolve_height(self.height, "height")
-        if self.follower_height is not None:
-            resolve_height(self.follower_height, "follower_height")
-        if not (math.isfinite(self.spacing) and 0.5 < self.spacing < 1.75):
-            raise ValueError(f"spacing: must be in (0.5, 1.75) m, got {self.spacing!r}")
-        for name in ("start", "ego_offset", "follower_offset"):
-            if not all(math.isfinite(v) for v in getattr(self, name)):
-                raise ValueError(f"{name}: must be finite numbers, got {getattr(self, name)}")
-        if not (math.isfinite(self.actuator_delay) and 0.0 <= self.actuator_delay <= 0.02):
-            raise ValueError(f"actuator_delay: must be in 0..0.02 s, got {self.actuator_delay!r}")
-        if self.dynamics != "paper":
-            raise ValueError(f"dynamics: only 'paper' (pitch locked) is modelled, "
-                             f"got {self.dynamics!r}")
-        return self
 
 
 @dataclass
@@ -199,6 +122,7 @@ class World:
         self._twists = np.zeros((2, 2))
         self._dropped_lateral = 0.0
         self._state: WorldState | None = None
+        self.spring: Spring | None = None  # the mouse spring, while a body is grabbed
         self.rng = np.random.default_rng(self.config.seed)
         self.reset(self.config)
 
@@ -210,6 +134,7 @@ class World:
         if seed is not None:
             config = replace(config, seed=seed)
         config.validate()
+        self.spring = None  # mj_resetData clears its force
         if config.spacing != self.config.spacing:
             self.model = scene.build_model(config.payload_spec(), config.spacing)
             self.data = mujoco.MjData(self.model)
@@ -232,28 +157,7 @@ class World:
                        if config.follower_height is not None else heights[0])
         for fw, h in zip(self.firmware, heights, strict=True):
             fw.reset(h)
-        sx, sy, syaw = config.start
-        half = config.spacing / 2
-        offsets = [(half + config.ego_offset[0], config.ego_offset[1]),
-                   (-half + config.follower_offset[0], config.follower_offset[1])]
-        poses = geometry.compose(np.array([sx, sy, syaw]),
-                                 np.array([[ox, oy, 0.0] for ox, oy in offsets]))
-        for r in range(2):
-            a = self._base_qadr[r]
-            d.qpos[a:a + 5] = [poses[r, 0], poses[r, 1], D.hip_height(heights[r]), syaw, 0.0]
-            j1, j2 = leg_joint_targets(heights[r])
-            d.qpos[self._leg_qadr[r]] = [j1, j2, j1, j2]
-        # Payload centred between the robots, resting on the bar tops.
-        spec = self._payload
-        pz = [D.hip_height(h) + D.BAR_TOP_Z for h in heights]
-        pitch = math.atan2(pz[1] - pz[0], config.spacing)
-        centre = 0.5 * (poses[0, :2] + poses[1, :2])
-        pyaw = math.atan2(poses[0, 1] - poses[1, 1], poses[0, 0] - poses[1, 0])
-        a = self._payload_qadr
-        d.qpos[a:a + 3] = [centre[0], centre[1], 0.5 * sum(pz) + spec.size[2] / 2 + 1e-3]
-        q = np.zeros(4)
-        mujoco.mju_euler2Quat(q, [0.0, pitch, pyaw], "xyz")
-        d.qpos[a + 3:a + 7] = q
+        self._place_pair(config, heights)
         self._write_ctrl((0.0, 0.0), (0.0, 0.0), set_prev=True)
         mujoco.mj_forward(m, d)
         self._twists[:] = 0.0
@@ -263,6 +167,32 @@ class World:
         d.time = 0.0
         self._state = None
         return self.state()
+
+    def _place_pair(self, config: SimConfig, heights: list[float]) -> None:
+        """qpos of the robots at the start (legs at ``heights``) and of the payload centred
+        between them, resting on the bar tops."""
+        q = self.data.qpos
+        sx, sy, syaw = config.start
+        half = config.spacing / 2
+        offsets = [(half + config.ego_offset[0], config.ego_offset[1]),
+                   (-half + config.follower_offset[0], config.follower_offset[1])]
+        poses = geometry.compose(np.array([sx, sy, syaw]),
+                                 np.array([[ox, oy, 0.0] for ox, oy in offsets]))
+        for r in range(2):
+            a = self._base_qadr[r]
+            q[a:a + 5] = [poses[r, 0], poses[r, 1], D.hip_height(heights[r]), syaw, 0.0]
+            j1, j2 = leg_joint_targets(heights[r])
+            q[self._leg_qadr[r]] = [j1, j2, j1, j2]
+        spec = self._payload
+        pz = [D.hip_height(h) + D.BAR_TOP_Z for h in heights]
+        pitch = math.atan2(pz[1] - pz[0], config.spacing)
+        centre = 0.5 * (poses[0, :2] + poses[1, :2])
+        pyaw = math.atan2(poses[0, 1] - poses[1, 1], poses[0, 0] - poses[1, 0])
+        a = self._payload_qadr
+        q[a:a + 3] = [centre[0], centre[1], 0.5 * sum(pz) + spec.size[2] / 2 + 1e-3]
+        quat = np.zeros(4)
+        mujoco.mju_euler2Quat(quat, [0.0, pitch, pyaw], "xyz")
+        q[a + 3:a + 7] = quat
 
     # ----------------------------------------------------------------------- stepping
     def step(self, command=None, *, ego_twist=None, follower_twist=None,
@@ -293,6 +223,8 @@ class World:
             lateral = 0.0
         self._dropped_lateral = lateral
         self._write_ctrl(v, w)
+        if self.spring is not None:
+            self.spring.apply(self.model, self.data)
         err = self._advance()
         self._state = None
         return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
@@ -457,8 +389,19 @@ class World:
         for r in {"ego": [0], "follower": [1], "both": [0, 1]}[robot]:
             self.firmware[r].leg_target = h
 
-    def set_roll_levelling(self, on: bool) -> None:
-        self.lowlevel_config.roll_levelling = bool(on)
+    def grab(self, body: str, point) -> None:
+        """Grab ``body`` (payload, ego, follower) at world ``point`` with the mouse spring;
+        it pulls from the next step on, towards the target :meth:`pull` sets."""
+        self.spring = Spring.grab(self.model, self.data, body, point)
+
+    def pull(self, target) -> None:
+        if self.spring is not None:
+            self.spring.target = np.asarray(_float_list(target, 3, "target"))
+
+    def release(self) -> None:
+        """Let go of the spring: no applied force from now on."""
+        self.spring = None
+        self.data.xfrc_applied[:] = 0.0
 
     def add_bump(self, x: float, y: float, yaw: float = 0.0, height: float = 0.03,
                  length: float = 1.0) -> int:

@@ -20,7 +20,7 @@ import viser
 from app.model import scene as model_scene
 from app.ui.drawing import PathDrawer
 from app.ui.model_scene import ModelScene
-from app.ui.runner import Snapshot
+from app.ui.snapshot import Snapshot
 
 PATH_COLOR = (40, 110, 220)
 DRAFT_COLOR = (230, 60, 60)
