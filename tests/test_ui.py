@@ -294,7 +294,10 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
         panel.bump_dd.value = panel.bump_dd.options[0]
         panel._guard(panel._on_bump_remove)(ev(cid, "Remove"))
         assert set(app.runner.world.bumps) == {bid2}
-        wait_for(lambda: app.server.scene.get_handle_by_name(f"/bumps/{bid}") is None)
+        shown = app.server.scene.get_handle_by_name(f"/bump{bid2}")
+        wait_for(lambda: not app.server.scene.get_handle_by_name(f"/bump{bid}").visible,
+                 what="the removed bump to disappear")
+        assert shown.visible
         panel._guard(panel._on_bump_remove)(ev(cid, "Clear all"))
         assert not app.runner.world.bumps
         # Payload presets and a custom one, through the panel.

@@ -22,7 +22,6 @@ noise on observations and actions.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -32,6 +31,7 @@ from app import paths as P
 from app.layouts import CRITIC, layout
 from app.model import dimensions as D
 from app.rl.routes import TRAIN, routes
+from app.rl.workers import WorkerPool
 from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
@@ -77,6 +77,7 @@ class EnvConfig:
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
     time_limit: float = 60.0
     seed: int = 0
+    backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -98,6 +99,11 @@ class WorldBatch:
         self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
                       for k, g in groups if len(g)]
         self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
+        self.warp = None
+        if config.backend == "warp":
+            from app.sim.warp_backend import WarpPhysics
+
+            self.warp = WarpPhysics(self.worlds)
         self.actor_obs = np.zeros((self.n, self.layout.dim))
         self.critic_obs = np.zeros((self.n, CRITIC.dim))
         self.poses = np.zeros((self.n, 3, 3))
@@ -164,6 +170,21 @@ class WorldBatch:
         return self._observations()
 
     # -- stepping --------------------------------------------------------------------------
+    def _step_worlds(self, applied: np.ndarray, conversion: str) -> np.ndarray:
+        """One control period of every world (C MuJoCo here, or all at once with Warp);
+        True where the physics had to reset a world."""
+        crashed = np.zeros(self.n, dtype=bool)
+        if self.warp is not None:
+            crashed[:] = [e is not None for e in self.warp.step(applied, conversion)]
+            for i in range(self.n):
+                self._read(i)
+            return crashed
+        for i, w in enumerate(self.worlds):
+            crashed[i] = w.step(applied[i], follower_conversion=conversion
+                                ).physics_error is not None
+            self._read(i)
+        return crashed
+
     def step(self, actions: np.ndarray):
         """One control period of every world: (actor obs, critic obs, reward, done,
         time-out, ended-episode rows). The returned observations of a world that ended are
@@ -171,11 +192,7 @@ class WorldBatch:
         sent = sanitize_action(actions)
         applied = perturb_action(sent, self.config.action_noise, self.rng)
         conversion = self.layout.follower_conversion
-        crashed = np.zeros(self.n, dtype=bool)
-        for i, w in enumerate(self.worlds):
-            crashed[i] = w.step(applied[i], follower_conversion=conversion
-                                ).physics_error is not None
-            self._read(i)
+        crashed = self._step_worlds(applied, conversion)
         reward = np.zeros(self.n)
         causes = np.zeros((self.n, len(CAUSES)), dtype=bool)
         terms = np.zeros((self.n, len(TERM_NAMES)))
@@ -214,72 +231,70 @@ def _rows(r, sel: np.ndarray):
                            geo_he=r.geo_he[sel])
 
 
-def _worker(conn, config: EnvConfig, env_ids) -> None:
-    batch = WorldBatch(config, env_ids)
-    while True:
-        cmd, arg = conn.recv()
-        if cmd == "step":
-            conn.send(batch.step(arg))
-        elif cmd == "reset":
-            conn.send(batch.reset_all())
-        elif cmd == "close":
-            conn.close()
-            return
+def split_by_path(num_envs: int, num_paths: int, num_workers: int) -> list[np.ndarray]:
+    """World ids per worker: ordered by path, then cut into equal runs, so that each worker
+    evaluates few :class:`PathTask` groups (a PathTask call costs the same for 8 worlds as
+    for 16; with 128 worlds on 8 paths each worker gets 4 whole paths instead of 8 halves)."""
+    ids = np.arange(num_envs)
+    order = ids[np.lexsort((ids, ids % num_paths))]
+    return [np.sort(part) for part in np.array_split(order, min(num_workers, num_envs))]
 
 
 class VecPathEnv:
-    """All training worlds: in-process for one worker, else split over worker processes."""
+    """All training worlds: in-process for one worker, else split over worker processes
+    (app/rl/workers.py: shared memory, prompt and certain shutdown)."""
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = config or EnvConfig()
         c = self.config
         if c.num_envs < 1 or c.num_workers < 1:
             raise ValueError("num_envs and num_workers must be >= 1")
+        if c.backend not in ("mujoco", "warp"):
+            raise ValueError(f"backend: 'mujoco' or 'warp', got {c.backend!r}")
         self.num_envs = c.num_envs
         self.num_obs, self.num_actions = layout(c.layout).dim, ACT_DIM
         self.num_critic_obs = CRITIC.dim
-        slices = np.array_split(np.arange(c.num_envs), min(c.num_workers, c.num_envs))
-        self.slices = slices
+        self.slices = split_by_path(c.num_envs, len(c.paths), c.num_workers)
         self._local: WorldBatch | None = None
-        self._conns = []
-        self._procs = []
-        if len(slices) == 1:
-            self._local = WorldBatch(c, slices[0])
+        self._pool: WorkerPool | None = None
+        if len(self.slices) == 1:
+            self._local = WorldBatch(c, self.slices[0])
         else:
-            ctx = mp.get_context("spawn")
-            for ids in slices:
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, c, ids), daemon=True)
-                p.start()
-                self._conns.append(parent)
-                self._procs.append(p)
+            dims = {"actions": ACT_DIM, "obs": self.num_obs, "critic": CRITIC.dim,
+                    "episode": len(EPISODE_FIELDS)}
+            self._pool = WorkerPool(WorldBatch, c, self.slices, dims)
 
     def reset(self) -> tuple[np.ndarray, np.ndarray]:
         if self._local:
             return self._local.reset_all()
-        for conn in self._conns:
-            conn.send(("reset", None))
-        parts = [conn.recv() for conn in self._conns]
-        return tuple(np.concatenate([p[j] for p in parts]) for j in range(2))
+        self._pool.reset()
+        a = self._pool.arrays
+        return a["obs"].copy(), a["critic"].copy()
 
     def step(self, actions: np.ndarray):
+        """(actor obs, critic obs, reward, done, timeout, ended-episode rows) for every
+        world, as fresh arrays (WorldBatch.step)."""
         actions = np.asarray(actions, dtype=np.float64)
         if self._local:
             return self._local.step(actions)
-        for conn, ids in zip(self._conns, self.slices, strict=True):
-            conn.send(("step", actions[ids]))
-        parts = [conn.recv() for conn in self._conns]
-        return tuple(np.concatenate([p[j] for p in parts]) for j in range(6))
+        self._pool.step(actions)
+        a = self._pool.arrays
+        done = a["done"].copy()
+        return (a["obs"].copy(), a["critic"].copy(), a["reward"].copy(), done,
+                a["timeout"].copy(), a["episode"][done].copy())
+
+    @property
+    def worker_pids(self) -> list[int]:
+        return self._pool.pids if self._pool else []
+
+    def busy_seconds(self) -> np.ndarray | None:
+        """Seconds each worker process has spent stepping (None in-process)."""
+        return self._pool.busy_seconds() if self._pool else None
+
+    def cpu_seconds(self) -> np.ndarray | None:
+        """Each worker process's CPU time so far (None in-process)."""
+        return self._pool.cpu_seconds() if self._pool else None
 
     def close(self) -> None:
-        for conn in self._conns:
-            try:
-                conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-        self._conns, self._procs = [], []
-
+        if self._pool:
+            self._pool.close()

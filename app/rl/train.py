@@ -327,6 +327,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
     p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
     p.add_argument("--workers", type=int, default=EnvConfig.num_workers)
+    p.add_argument("--backend", choices=("mujoco", "warp"), default=EnvConfig.backend,
+                   help="physics engine: C MuJoCo, or MuJoCo Warp (pip install -e '.[gpu]')")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
                    help="the actor's inputs: the paper node's 17, or 'preview' (26)")
@@ -362,7 +364,7 @@ def main(argv: list[str]) -> int:
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
-                      action_noise=args.action_noise),
+                      action_noise=args.action_noise, backend=args.backend),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval),
         warm_start=args.warm_start,

@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=1, help="validate every k-th export")
     p.add_argument("--last", type=int, default=0, help="only the last N exports of a run")
     p.add_argument("--out", help="JSON lines file to append the summaries to")
+    p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
     args = p.parse_args(argv)
     files: list[FsPath] = []
     for t in map(FsPath, args.targets):
@@ -88,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             files.append(t)
     best = None
     for f in files:
-        s = validate(str(f), args.count)
+        s = validate(str(f), args.count, args.workers)
         ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)

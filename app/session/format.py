@@ -36,6 +36,8 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from app.limits import SESSION_MAX_BYTES
+
 FORMAT = "diablo-pair-session"
 VERSION = 2
 SESSION_SUFFIX = ".session.jsonl"
@@ -213,16 +215,19 @@ def _scalar(value, key: str, where: str) -> float:
     return float(value)
 
 
-def _read(path: FsPath) -> tuple[list[bytes], bool]:
-    """The file's lines and whether it ends with a newline."""
+def _read(path: FsPath, limit: int) -> tuple[list[bytes], bool]:
+    """The file's lines (a regular file of at most ``limit`` bytes) and whether it ends
+    with a newline."""
+    from app.safefiles import FileRefused, read_limited
+
+    if not path.exists() and not path.is_symlink():
+        raise SessionError(f"{path}: no such session file")
+    if path.is_dir():
+        raise SessionError(f"{path}: is a folder, not a session file")
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise SessionError(f"{path}: no such session file") from None
-    except IsADirectoryError:
-        raise SessionError(f"{path}: is a folder, not a session file") from None
-    except OSError as exc:
-        raise SessionError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raw = read_limited(path, limit)
+    except FileRefused as exc:
+        raise SessionError(str(exc)) from None
     if not raw.strip(b"\x00 \t\r\n"):
         raise SessionError(f"{path}: empty file, not a session recording")
     lines = raw.split(b"\n")
@@ -350,11 +355,12 @@ def _body(path: FsPath, lines: list[bytes], ends_with_newline: bool, cols: _Colu
     return footer
 
 
-def load_session(file: str | os.PathLike) -> Session:
-    """Load a session file. A truncated last line (a crash) is skipped with a warning in
-    ``session.warnings``; any other damage raises :class:`SessionError`."""
+def load_session(file: str | os.PathLike, limit: int = SESSION_MAX_BYTES) -> Session:
+    """Load a session file (a regular file of at most ``limit`` bytes). A truncated last
+    line (a crash) is skipped with a warning in ``session.warnings``; any other damage
+    raises :class:`SessionError`."""
     path = FsPath(file)
-    lines, ends_with_newline = _read(path)
+    lines, ends_with_newline = _read(path, limit)
     header = _header(path, lines, ends_with_newline)
     cols = _Columns(_nq(header))
     warnings: list[str] = []
@@ -403,7 +409,7 @@ def is_being_recorded(file: str | os.PathLike) -> bool:
     if _fcntl is None:
         return False
     try:
-        fd = os.open(file, os.O_RDONLY)
+        fd = os.open(file, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO must not hang this
     except OSError:
         return False
     try:

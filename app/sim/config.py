@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.limits import LIMITS
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
@@ -16,7 +17,8 @@ from app.sim.lowlevel import validate_leg_length
 def _float_list(value, n: int, name: str) -> list[float]:
     """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
     try:
-        out = [float(v) for v in (value.ravel() if isinstance(value, np.ndarray) else value)]
+        out = [float(v) for v in (value.ravel().tolist() if isinstance(value, np.ndarray)
+                                  else value)]
     except (TypeError, ValueError):
         out = []
     if len(out) != n or not all(math.isfinite(v) for v in out):
@@ -25,8 +27,9 @@ def _float_list(value, n: int, name: str) -> list[float]:
 
 
 def _check_friction(value: float, name: str) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 < value <= 3.0):
-        raise ValueError(f"{name}: friction must be in (0, 3], got {value!r}")
+    lo, hi = LIMITS[name].physical
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name}: friction must be in {lo:g}..{hi:g}, got {value!r}")
     return float(value)
 
 

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from app import geometry
+from app.limits import LIMITS, WORLD_RADIUS
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
@@ -201,6 +202,18 @@ class World:
         w_f), clamped to the paper's limits; or give two body twists (v, w) directly.
         ``follower_conversion`` turns the command's follower part into its body twist: the
         SE(2) adjoint, or the paper node's formula (:func:`geometry.follower_command`)."""
+        lateral = self.apply_command(command, ego_twist=ego_twist,
+                                     follower_twist=follower_twist,
+                                     follower_conversion=follower_conversion)
+        err = self._advance()
+        self._state = None
+        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
+                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+
+    def apply_command(self, command=None, *, ego_twist=None, follower_twist=None,
+                      follower_conversion: str = "adjoint") -> float:
+        """:meth:`step` without the physics (app/sim/warp_backend.py steps that): the
+        firmware writes ``data.ctrl``; returns the lateral velocity that was dropped."""
         if follower_conversion not in geometry.FOLLOWER_CONVERSIONS:
             raise ValueError(f"follower_conversion: expected one of "
                              f"{', '.join(geometry.FOLLOWER_CONVERSIONS)}, "
@@ -210,7 +223,7 @@ class World:
                 raise ValueError("command: give a 5-vector or body twists, not both")
             cmd = _float_list(command, 5, "command")
             cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
-            q = self.data.qpos
+            q = self.data.qpos.tolist()  # plain floats: numpy scalar arithmetic is slower
             e, f = self._base_qadr.tolist()
             bvx, bw, lateral = geometry.follower_command(
                 follower_conversion, (q[e], q[e + 1], q[e + 3]),
@@ -225,10 +238,7 @@ class World:
         self._write_ctrl(v, w)
         if self.spring is not None:
             self.spring.apply(self.model, self.data)
-        err = self._advance()
-        self._state = None
-        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
-                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+        return lateral
 
     @staticmethod
     def _twist_arg(value, name: str) -> list[float]:
@@ -237,7 +247,7 @@ class World:
     def _write_ctrl(self, v, w, set_prev: bool = False) -> None:
         """Run both robots' firmware and write the actuator targets (and leg gains)."""
         d = self.data
-        q = d.qpos
+        q = d.qpos.tolist()  # plain floats for the firmware (numpy scalars cost ~3x per op)
         if not set_prev:
             self._ctrl_prev[:] = d.ctrl
         ctrl = self._ctrl_list
@@ -280,7 +290,9 @@ class World:
         if DECIMATION - k:
             mujoco.mj_step(m, d, nstep=DECIMATION - k)
         # MuJoCo resets the data itself on a bad state and counts a warning.
-        if d.warning.number[_BAD_STATE].any() or not math.isfinite(float(d.qpos.sum())):
+        warn = d.warning.number
+        if (warn[_BAD_STATE[0]] or warn[_BAD_STATE[1]] or warn[_BAD_STATE[2]]
+                or not math.isfinite(float(d.qpos.sum()))):
             msg = f"physics became unstable (NaN) near t={t0:.2f} s; the world was reset"
             self.reset()
             return msg
@@ -410,10 +422,15 @@ class World:
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if not math.isfinite(v):
                 raise ValueError(f"{name}: must be finite, got {v!r}")
-        if not (math.isfinite(height) and 0.005 <= height <= 0.06):
-            raise ValueError(f"height: bump height must be in 0.005..0.06 m, got {height!r}")
-        if not (math.isfinite(length) and 0.05 <= length <= 5.0):
-            raise ValueError(f"length: bump length must be in 0.05..5 m, got {length!r}")
+        if math.hypot(x, y) > WORLD_RADIUS:
+            raise ValueError(f"x, y: a bump must be within {WORLD_RADIUS:g} m of the origin")
+        (h_lo, h_hi), (l_lo, l_hi) = LIMITS["bump_height"].physical, LIMITS["bump_length"].physical
+        if not (math.isfinite(height) and h_lo <= height <= h_hi):
+            raise ValueError(f"height: bump height must be in {h_lo:g}..{h_hi:g} m, "
+                             f"got {height!r}")
+        if not (math.isfinite(length) and l_lo <= length <= l_hi):
+            raise ValueError(f"length: bump length must be in {l_lo:g}..{l_hi:g} m, "
+                             f"got {length!r}")
         free = [i for i in range(scene.BUMP_POOL) if i not in self.bumps]
         if not free:
             raise ValueError(f"bumps: at most {scene.BUMP_POOL} bumps at a time")

@@ -14,6 +14,7 @@ from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
 from app.control.baseline import BaselineController
+from app.limits import LIMITS, LimitError
 from app.model import dimensions as D
 from app.model import scene as model_scene
 from app.paths import Path
@@ -25,7 +26,6 @@ if TYPE_CHECKING:
 MODES = ("policy", "baseline", "manual", "idle", "external")
 EXTERNAL_REASON = "needs the ROS bridge"
 AUTONOMOUS = ("policy", "baseline")
-SPEED_RANGE = (0.25, 4.0)
 NOISE_SIGMA = 0.05  # the paper's observation and action noise
 BUMP_LENGTH = 1.2  # m, wide enough for both wheels
 
@@ -44,8 +44,12 @@ def _finite(value, name: str) -> float:
     return v
 
 
-def _clamp(value, name: str, lo: float, hi: float) -> float:
-    return min(max(_finite(value, name), lo), hi)
+def _clamp(key: str, value) -> float:
+    """A client value clamped to its range in the one table of user limits."""
+    try:
+        return LIMITS[key].clamp(value)
+    except LimitError as exc:
+        raise RunnerError(str(exc)) from None
 
 
 def _place_bump(r: SimRunner, x: float, y: float, yaw: float, height: float,
@@ -99,7 +103,7 @@ class RunnerCommands:
         return self.submit(lambda r: r.reset_to_start("At the start of the path: press Play"))
 
     def set_speed(self: SimRunner, speed: float) -> Future:
-        v = _clamp(speed, "speed", *SPEED_RANGE)
+        v = _clamp("speed", speed)
 
         def do(r: SimRunner) -> None:
             r.status.speed = v
@@ -127,8 +131,7 @@ class RunnerCommands:
     def add_bump(self: SimRunner, x: float, y: float, yaw: float | None = None,
                  height: float = 0.03, length: float = BUMP_LENGTH) -> Future:
         x, y = _finite(x, "x"), _finite(y, "y")
-        h = _clamp(height, "height", 0.01, 0.05)
-        length = _clamp(length, "length", 0.2, 3.0)
+        h, length = _clamp("bump_height", height), _clamp("bump_length", length)
         if abs(x) > 100 or abs(y) > 100:
             raise RunnerError("bump: the point is too far away (over 100 m)")
 
@@ -144,8 +147,7 @@ class RunnerCommands:
 
     def add_bump_ahead(self: SimRunner, distance: float = 1.5, height: float = 0.03) -> Future:
         """A bump across the path ``distance`` metres ahead of the payload."""
-        d = _clamp(distance, "distance", 0.3, 20.0)
-        h = _clamp(height, "height", 0.01, 0.05)
+        d, h = _clamp("bump_ahead", distance), _clamp("bump_height", height)
 
         def do(r: SimRunner) -> int:
             path = r.episode.path
@@ -171,10 +173,10 @@ class RunnerCommands:
         return self.submit(do)
 
     def set_ground_friction(self: SimRunner, mu: float) -> Future:
-        return self._set_friction("ground", _clamp(mu, "ground friction", 0.05, 2.0))
+        return self._set_friction("ground", _clamp("ground_friction", mu))
 
     def set_payload_friction(self: SimRunner, mu: float) -> Future:
-        return self._set_friction("payload", _clamp(mu, "payload friction", 0.05, 2.0))
+        return self._set_friction("payload", _clamp("payload_friction", mu))
 
     def _set_friction(self: SimRunner, surface: str, mu: float) -> Future:
         def do(r: SimRunner) -> None:
@@ -192,10 +194,11 @@ class RunnerCommands:
             size = [_finite(v, "payload size") for v in size]
             if len(size) != 3:
                 raise RunnerError("payload size: need 3 numbers (x, y, z)")
-            size = tuple(min(max(v, lo), hi) for v, lo, hi in
-                         zip(size, (0.1, 0.02, 0.01), (3.0, 1.0, 0.5), strict=True))
+            size = tuple(_clamp(k, v) for k, v in
+                         zip(("payload_length", "payload_width", "payload_height"), size,
+                             strict=True))
         if mass is not None:
-            mass = _clamp(mass, "payload mass", 0.1, 20.0)
+            mass = _clamp("payload_mass", mass)
 
         def do(r: SimRunner) -> None:
             spec = _world_edit(r.world.set_payload, name, size=size, mass=mass)
@@ -213,7 +216,7 @@ class RunnerCommands:
                 raise RunnerError(f"height: expected max, mid or metres, got {height!r}")
             h = D.LEG_HEIGHTS[height]
         else:
-            h = _clamp(height, "leg height", *D.LEG_RANGE)
+            h = _clamp("leg_height", height)
 
         def do(r: SimRunner) -> None:
             r.world.set_leg_height(h, robot)
