@@ -14,7 +14,7 @@ import numpy as np
 
 from app.control.base import ControlInput, Controller
 from app.metrics import TrackingMetrics
-from app.paths import Path
+from app.paths import TrackedPath
 from app.sim.world import SimConfig, StepInfo, World
 from app.task import (
     PathTask,
@@ -30,7 +30,7 @@ BUMP_HEIGHT = 0.03
 S1_MASS_RANGE = (1.5, 2.15)
 
 
-def sim_config_for(path: Path, payload: str = "S1", height: float | str = "max",
+def sim_config_for(path: TrackedPath, payload: str = "S1", height: float | str = "max",
                    seed: int = 0, **overrides) -> SimConfig:
     """A world at the start of ``path``; S1's mass is drawn from the paper's range by seed."""
     mass = None
@@ -40,7 +40,8 @@ def sim_config_for(path: Path, payload: str = "S1", height: float | str = "max",
                      start=path.start_pose(), seed=seed, **overrides).validate()
 
 
-def place_bumps(world: World, path: Path, layout: str, height: float = BUMP_HEIGHT) -> list[int]:
+def place_bumps(world: World, path: TrackedPath, layout: str,
+                height: float = BUMP_HEIGHT) -> list[int]:
     """Bumps across the path at the layout's arc lengths (wide enough for both wheels)."""
     if layout not in BUMP_LAYOUTS:
         raise ValueError(f"bumps: expected one of {', '.join(BUMP_LAYOUTS)}, got {layout!r}")
@@ -70,7 +71,7 @@ class EpisodeStep:
 @dataclass
 class Episode:
     world: World
-    path: Path
+    path: TrackedPath
     controller: Controller
     task_config: TaskConfig = field(default_factory=TaskConfig)
 
@@ -108,7 +109,7 @@ class Episode:
         self._begin()
         self.event("reset")
 
-    def set_path(self, path: Path) -> None:
+    def set_path(self, path: TrackedPath) -> None:
         self.path = path
         self.task = PathTask(path, 1, self.task_config)
         self._begin()

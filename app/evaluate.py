@@ -10,7 +10,7 @@ import os
 import sys
 import tempfile
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 
 from app.cli import (
     CliError,
@@ -24,13 +24,13 @@ from app.control.base import Controller
 from app.episode import BUMP_LAYOUTS, Episode, place_bumps, sim_config_for
 from app.limits import LIMITS, WORLD_RADIUS
 from app.metrics import PAPER_TABLE_I, PAPER_TABLE_II
-from app.pathcheck import OutsideWorld, check_user_path, check_world
-from app.paths import Path, PathError
+from app.paths import PathError, TrackedPath
+from app.paths.checks import OutsideWorld, check_user_path, check_world
 from app.safefiles import check_output, open_output
 from app.sim.world import CONTROL_DT, World
 from app.task import TaskConfig
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 PATHS_DIR = ROOT / "paths"
 DEFAULT_POLICY = ROOT / "policies" / "policy.pt"
 TABLE_PATHS = {"variable": PATHS_DIR / "variable_curvature.csv",
@@ -42,7 +42,7 @@ RECORD_FORMATS = {".session.jsonl": None, ".jsonl": None, ".mcap": "mcap", ".bag
                   ".csv": "csv"}
 
 
-def make_controller(name: str, path: Path | None = None, policy: str | None = None
+def make_controller(name: str, path: TrackedPath | None = None, policy: str | None = None
                     ) -> Controller:
     if name == "baseline":
         from app.control.baseline import BaselineController
@@ -59,7 +59,7 @@ def make_controller(name: str, path: Path | None = None, policy: str | None = No
     raise ValueError(f"controller: expected one of {', '.join(CONTROLLERS)}, got {name!r}")
 
 
-def run_episode(path: Path, controller: Controller, payload: str = "S1",
+def run_episode(path: TrackedPath, controller: Controller, payload: str = "S1",
                 height: str | float = "max", bumps: str = "none", seed: int = 0,
                 recorder=None) -> dict:
     """Run one episode; :class:`~app.cli.SimulationFailed` if the physics fails (the
@@ -83,7 +83,7 @@ def run_episode(path: Path, controller: Controller, payload: str = "S1",
     return result
 
 
-def _run(episode: Episode, path: Path) -> dict:
+def _run(episode: Episode, path: TrackedPath) -> dict:
     """:meth:`Episode.run`, stopping at the first sign of a physics failure."""
     t0 = time.perf_counter()
     limit = int(episode.task_config.time_limit / CONTROL_DT) + 1
@@ -132,7 +132,7 @@ def record_format(name: str) -> str | None:
                    f"session), .mcap, .bag or .csv")
 
 
-def _record_outputs(out: FsPath, fmt: str | None) -> list[FsPath]:
+def _record_outputs(out: Path, fmt: str | None) -> list[Path]:
     if fmt == "csv":
         return [out, out.with_name(out.stem + ".meta.json")]
     return [out]
@@ -150,13 +150,13 @@ def eval_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     # Every flag is checked before anything is created.
     try:
-        path = check_user_path(Path.from_file(args.path), world=False)
+        path = check_user_path(TrackedPath.from_file(args.path), world=False)
     except PathError as exc:
         raise CliError(str(exc)) from None
     controller = make_controller(args.controller, path, args.policy)
     out = fmt = None
     if args.record:
-        out = FsPath(args.record)
+        out = Path(args.record)
         fmt = record_format(args.record)
         inputs = [args.path] + ([args.policy] if args.policy else [])
         for target in _record_outputs(out, fmt):
@@ -167,7 +167,7 @@ def eval_main(argv: list[str]) -> int:
     return 0
 
 
-def _eval_recorded(path: Path, controller: Controller, args, out: FsPath | None,
+def _eval_recorded(path: TrackedPath, controller: Controller, args, out: Path | None,
                    fmt: str | None) -> dict:
     if out is None:
         return run_episode(path, controller, args.payload, args.height, args.bumps,
@@ -244,13 +244,13 @@ def table_main(argv: list[str]) -> int:
     p.add_argument("--out", help="JSON results file (default table_<controller>.json)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    out = FsPath(args.out or f"table_{args.controller}.json")
+    out = Path(args.out or f"table_{args.controller}.json")
     check_output(out, force=args.force, what="--out")
     runs = table_runs()
     results = []
     for run in tqdm(runs, desc=f"table ({args.controller})", file=sys.stderr,
                     disable=args.no_progress):
-        path = Path.from_file(run["path"])
+        path = TrackedPath.from_file(run["path"])
         controller = make_controller(args.controller, path, args.policy)
         r = run_episode(path, controller, run["payload"], run["height"], run["bumps"],
                         args.seed)

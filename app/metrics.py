@@ -1,8 +1,8 @@
 """Tracking metrics (RMSE and max of cross-track and heading errors) and the paper's tables.
 
 The headline names (``cte_rmse``, ``he_rmse``, ``cte_max``, ``he_max``) are the paper's
-metric (nearest waypoint, see :meth:`app.paths.Path.paper_errors`); the ``geo_`` ones use
-the projection onto the polyline (:meth:`app.paths.Path.geometric_errors`).
+metric (nearest waypoint, see :meth:`app.paths.TrackedPath.paper_errors`); the ``geo_`` ones use
+the projection onto the polyline (:meth:`app.paths.TrackedPath.geometric_errors`).
 """
 
 from __future__ import annotations

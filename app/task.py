@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app import geometry
-from app.paths import Path
+from app.paths import TrackedPath
 from app.sim.world import ACTION_LIMITS, DROP_Z
 
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
@@ -95,7 +95,7 @@ class TaskConfig:
             raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
 
     @classmethod
-    def for_evaluation(cls, path: Path) -> TaskConfig:
+    def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
         """No noise; the paper's 60 s, or 4 s per metre on longer paths (0.25 m/s average)."""
         return cls(time_limit=max(TIME_LIMIT, 4.0 * path.length))
 
@@ -138,7 +138,7 @@ def observation(poses: np.ndarray, e_c, e_h, prev_action) -> np.ndarray:
     ], axis=1)
 
 
-def path_preview(path: Path, payload: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray) -> np.ndarray:
     """Points PREVIEW_AHEAD metres past the nearest waypoint, in the payload frame (B, 8);
     past the end the path is continued straight along its last tangent."""
     s_q = path.s[nearest][:, None] + np.asarray(PREVIEW_AHEAD)[None, :]
@@ -197,7 +197,7 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
 class PathTask:
     """Tracks B payloads along one path: errors, observation, reward, terminations."""
 
-    def __init__(self, path: Path, batch: int = 1, config: TaskConfig | None = None,
+    def __init__(self, path: TrackedPath, batch: int = 1, config: TaskConfig | None = None,
                  control_dt: float = 0.02):
         self.path = path
         self.batch = batch

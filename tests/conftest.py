@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from app.paths import Path, straight
+from app.paths import TrackedPath, straight
 from app.ui.runner import SimRunner
 from tests.support import FakeClock
 
 
 @pytest.fixture()
 def straight_path():
-    return Path(straight(5.0), "straight")
+    return TrackedPath(straight(5.0), "straight")
 
 
 @pytest.fixture()

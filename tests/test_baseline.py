@@ -6,14 +6,14 @@ import pytest
 
 from app.control.baseline import BaselineController
 from app.evaluate import run_episode
-from app.paths import Path as TrackPath
+from app.paths import TrackedPath
 
 PATHS = sorted((Path(__file__).resolve().parents[1] / "paths").glob("*.csv"))
 
 
 @pytest.mark.parametrize("file", PATHS, ids=[p.stem for p in PATHS])
 def test_baseline_completes_every_path_within_the_bar(file):
-    path = TrackPath.from_file(file)
+    path = TrackedPath.from_file(file)
     sparse = path.spacing > 0.05
     for payload in ("S1", "S2"):
         for height in ("max", "mid"):

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.paths import Path, straight
+from app.paths import TrackedPath, straight
 from app.ros.bridge import STOP_REPEATS, Ticker, run_live, run_replay, run_sim
 from app.ros.safety import Clock
 from app.session import topics as T
@@ -180,7 +180,7 @@ def test_sim_command_watchdog_stops_a_robot_0_2_s_after_its_commands_stop():
 
     fake, clock = clocked()
     node = FakeNode(fake)
-    path = Path(straight(5.0), "straight")
+    path = TrackedPath(straight(5.0), "straight")
     world = World(sim_config_for(path))
     t0 = fake.t
     last_cmd = t0 + 2.005
@@ -216,7 +216,7 @@ def test_sim_command_watchdog_stops_a_robot_0_2_s_after_its_commands_stop():
 def test_live_watchdog_stops_the_robots_and_resumes_with_the_poses():
     fake, clock = clocked()
     node = FakeNode(fake)
-    path = Path(straight(5.0), "straight")
+    path = TrackedPath(straight(5.0), "straight")
     t0 = fake.t
     last_pose, back = t0 + 1.005, t0 + 1.505
     arriving(fake, node, STILL, [(t0, last_pose), (back, float("inf"))])

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import pytest
 
@@ -25,18 +25,18 @@ from app import paths
 from app.__main__ import main as app_main
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
-from app.paths import Path, save_path
+from app.paths import TrackedPath, save_path
 from app.session.format import load_session
 from app.session.recorder import Recorder
 from app.sim.world import World
 from app.task import TaskConfig
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 EXIT_SIMULATION = 4
 
 
 @pytest.fixture(scope="module")
-def straight(tmp_path_factory) -> FsPath:
+def straight(tmp_path_factory) -> Path:
     """A 5 m straight path file, made in a temporary folder."""
     file = tmp_path_factory.mktemp("p") / "straight_5m.csv"
     save_path(file, paths.straight(5.0))
@@ -62,27 +62,27 @@ def one_line_error(err: str, *words: str) -> None:
         assert w in lines[0], (w, lines[0])
 
 
-def fifo(tmp_path: FsPath, name: str = "pipe") -> FsPath:
+def fifo(tmp_path: Path, name: str = "pipe") -> Path:
     p = tmp_path / name
     os.mkfifo(p)
     return p
 
 
-def char_device(tmp_path: FsPath, name: str = "null", minor: int = 3) -> FsPath:
+def char_device(tmp_path: Path, name: str = "null", minor: int = 3) -> Path:
     """A character device node in tmp_path (the numbers of the null or zero device)."""
     p = tmp_path / name
     os.mknod(p, stat.S_IFCHR | 0o600, os.makedev(1, minor))
     return p
 
 
-def untouched(p: FsPath, kind) -> bool:
+def untouched(p: Path, kind) -> bool:
     return kind(os.lstat(p).st_mode)
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory, straight) -> FsPath:
+def session(tmp_path_factory, straight) -> Path:
     file = tmp_path_factory.mktemp("s") / "run.session.jsonl"
-    path = Path.from_file(straight)
+    path = TrackedPath.from_file(straight)
     ep = Episode(World(sim_config_for(path)), path, BaselineController(path),
                  TaskConfig.for_evaluation(path))
     rec = Recorder(file)
@@ -218,14 +218,14 @@ def test_a_physics_failure_mid_run_stops_eval(straight):
     from app.control.base import IdleController
     from app.evaluate import _run
 
-    path = Path.from_file(straight)
+    path = TrackedPath.from_file(straight)
     world = World(dataclasses.replace(sim_config_for(path), start=(1e10, 0.0, 0.0)))
     ep = Episode(world, path, IdleController(), TaskConfig.for_evaluation(path))
     with pytest.raises(SimulationFailed, match="physics failed"):
         _run(ep, path)
 
 
-def _script_policy(tmp_path: FsPath, name: str, body: str) -> FsPath:
+def _script_policy(tmp_path: Path, name: str, body: str) -> Path:
     """A TorchScript file whose forward is ``body`` (TorchScript compiles from a source
     file, so the module is written to tmp_path and imported from there)."""
     import importlib.util

@@ -16,7 +16,7 @@ import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
 
-from app.paths import Path, save_path, straight
+from app.paths import TrackedPath, save_path, straight
 from app.ui.scene import HANDLE_HEIGHT
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
@@ -59,7 +59,7 @@ def app(tmp_path):
     paths_dir.mkdir()
     save_path(paths_dir / "straight_5m.csv", straight(5.0))
     sys.setswitchinterval(0.001)
-    a = App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    a = App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
             policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
             verbose=False, load_policy_async=False,
             sessions_dir=str(tmp_path / "sessions")).start()

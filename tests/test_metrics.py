@@ -17,7 +17,7 @@ from app.metrics import (
 )
 
 
-def _run(path: paths.Path, xy: np.ndarray, yaw: np.ndarray) -> dict:
+def _run(path: paths.TrackedPath, xy: np.ndarray, yaw: np.ndarray) -> dict:
     """Feed a payload trajectory through both error metrics, one sample at a time."""
     metrics = TrackingMetrics()
     hint = None
@@ -29,7 +29,7 @@ def _run(path: paths.Path, xy: np.ndarray, yaw: np.ndarray) -> dict:
 
 
 def test_constant_offset_left_of_straight_path():
-    path = paths.Path(paths.straight(5.0, 0.005))
+    path = paths.TrackedPath(paths.straight(5.0, 0.005))
     x = np.linspace(0.2, 4.8, 231)
     out = _run(path, np.c_[x, np.full_like(x, 0.1)], np.zeros_like(x))
     assert out["cte_rmse"] == pytest.approx(0.1, abs=1e-3)
@@ -40,18 +40,18 @@ def test_constant_offset_left_of_straight_path():
 
 
 def test_geometric_cte_sign():
-    path = paths.Path(paths.straight(5.0, 0.005))
+    path = paths.TrackedPath(paths.straight(5.0, 0.005))
     left, _, _ = path.geometric_errors([2.0, 0.1], 0.0)
     right, _, _ = path.geometric_errors([2.0, -0.1], 0.0)
     assert left == pytest.approx(0.1)
     assert right == pytest.approx(-0.1)
     # Heading along -x: the left side is now -y.
-    back = paths.Path(paths.straight(5.0, 0.005)[::-1])
+    back = paths.TrackedPath(paths.straight(5.0, 0.005)[::-1])
     assert back.geometric_errors([2.0, -0.1], math.pi)[0] == pytest.approx(0.1)
 
 
 def test_constant_heading_offset():
-    path = paths.Path(paths.straight(5.0, 0.005))
+    path = paths.TrackedPath(paths.straight(5.0, 0.005))
     x = np.linspace(0.2, 4.8, 100)
     out = _run(path, np.c_[x, np.zeros_like(x)], np.full_like(x, 0.2))
     assert out["he_rmse"] == pytest.approx(0.2, abs=1e-9)
@@ -62,7 +62,7 @@ def test_constant_heading_offset():
 
 
 def test_heading_error_wraps_near_pi():
-    path = paths.Path(paths.straight(5.0, 0.005)[::-1])  # heading pi
+    path = paths.TrackedPath(paths.straight(5.0, 0.005)[::-1])  # heading pi
     _, he, _ = path.paper_errors([2.0, 0.0], -math.pi + 0.01)
     _, ghe, _ = path.geometric_errors([2.0, 0.0], -math.pi + 0.01)
     assert abs(he) == pytest.approx(0.01, abs=1e-9)
@@ -75,7 +75,7 @@ def test_heading_error_wraps_near_pi():
 
 def test_sparse_path_floor_of_the_paper_metric():
     """On a 0.1 m-spaced path a payload exactly on it reads up to 0.05 m (paper), ~0 (geo)."""
-    path = paths.Path(paths.straight(5.0, 0.1))
+    path = paths.TrackedPath(paths.straight(5.0, 0.1))
     x = np.linspace(0.5, 4.5, 401)
     xy = np.c_[x, np.zeros_like(x)]
     cte, _, _ = path.paper_errors(xy, 0.0)
@@ -90,7 +90,7 @@ def test_sparse_path_floor_of_the_paper_metric():
 
 def test_sparse_arc_geometric_error_between_waypoints():
     radius = 4.0
-    path = paths.Path(paths.arc(radius, 2.1, 0.1))
+    path = paths.TrackedPath(paths.arc(radius, 2.1, 0.1))
     theta = np.linspace(0.2, 1.9, 50)
     on_arc = np.c_[radius * np.sin(theta), radius * (1 - np.cos(theta))]
     gcte, ghe, s_proj = path.geometric_errors(on_arc, theta)

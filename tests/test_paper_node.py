@@ -58,7 +58,7 @@ def node_follower_speed(ego, fol, a):
     return ((v_fx + v_fy) - (b + dd)) / (big_a + big_c)
 
 
-def run_node(path: P.Path, max_steps: int = 4000) -> dict:
+def run_node(path: P.TrackedPath, max_steps: int = 4000) -> dict:
     world = World(sim_config_for(path, "S1", "max", 0))
     sess = ort.InferenceSession(str(ONNX), providers=["CPUExecutionProvider"])
     prev = np.zeros(5)
@@ -82,7 +82,7 @@ def run_node(path: P.Path, max_steps: int = 4000) -> dict:
 def test_shipped_onnx_drives_the_pair_in_the_papers_node():
     # An unseen path whose heading stays inside (-pi/2, pi/2), where the node's unwrapped
     # angles agree with ours.
-    path = P.Path(P.sine(length=8.0, amplitude=0.5, wavelength=6.0, spacing=0.005), "sine")
+    path = P.TrackedPath(P.sine(length=8.0, amplitude=0.5, wavelength=6.0, spacing=0.005), "sine")
     node = run_node(path)
     ours = run_episode(path, PolicyController.load(ROOT / "policies" / "policy.pt"))
     assert node["arrived"] and not node["dropped"], node
@@ -93,7 +93,7 @@ def test_shipped_onnx_drives_the_pair_in_the_papers_node():
 def test_node_inputs_match_the_observation_where_angles_need_no_wrapping():
     from app.task import PathTask
 
-    path = P.Path(P.sine(length=6.0, amplitude=0.4, wavelength=5.0, spacing=0.005))
+    path = P.TrackedPath(P.sine(length=6.0, amplitude=0.4, wavelength=5.0, spacing=0.005))
     world = World(sim_config_for(path))
     task = PathTask(path)
     s = world.state()

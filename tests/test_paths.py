@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,11 +11,11 @@ import pytest
 from app import paths
 from app.paths import PathError
 
-PATHS_DIR = FsPath(__file__).resolve().parent.parent / "paths"
+PATHS_DIR = Path(__file__).resolve().parent.parent / "paths"
 PATH_FILES = sorted(PATHS_DIR.glob("*.csv"))
 
 
-def _write(tmp_path: FsPath, text: str, name: str = "p.csv") -> FsPath:
+def _write(tmp_path: Path, text: str, name: str = "p.csv") -> Path:
     file = tmp_path / name
     file.write_text(text, newline="")
     return file
@@ -162,7 +162,7 @@ def test_resample():
     assert step.max() <= 0.01 * 1.001
     assert step.min() > 0.01 * 0.9  # chords at the corners
     np.testing.assert_array_equal(out[[0, -1]], pts[[0, -1]])
-    assert paths.Path(out).length == pytest.approx(5.0, abs=0.01)
+    assert paths.TrackedPath(out).length == pytest.approx(5.0, abs=0.01)
     with pytest.raises(ValueError, match="spacing"):
         paths.resample(pts, 0.0)
 
@@ -189,7 +189,7 @@ def test_smooth_right_angle_corner():
     np.testing.assert_allclose(pts[-1], [3, 3], atol=0.03)
     step = np.hypot(*np.diff(pts, axis=0).T)
     np.testing.assert_allclose(step, 0.005, rtol=0.01)
-    assert paths.Path(pts).start_pose()[2] == pytest.approx(0.0, abs=1e-6)
+    assert paths.TrackedPath(pts).start_pose()[2] == pytest.approx(0.0, abs=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -237,14 +237,14 @@ def test_smooth_bad_input():
 def test_smoothing_never_drops_a_turn(polyline, turn):
     """A turn too tight for the radius is kept as a keyhole loop at the clicked corner
     (and said so), not smoothed away into a short straight."""
-    from app.smoothing import smooth_path
+    from app.paths.smoothing import smooth_path
 
     s = smooth_path(polyline, 0.8, 0.005)
     pts = s.points
     assert np.abs(paths.curvature(pts)).max() <= 1 / 0.8
     np.testing.assert_allclose(pts[[0, -1]], np.array(polyline, float)[[0, -1]], atol=1e-6)
     drawn = float(np.hypot(*np.diff(np.array(polyline, float), axis=0).T).sum())
-    assert paths.Path(pts).length > drawn  # nothing was cut short
+    assert paths.TrackedPath(pts).length > drawn  # nothing was cut short
     # The path still reaches the far corner and turns round there.
     far = np.array(polyline[1] if turn != 174 else polyline[2], float)
     assert np.hypot(*(pts - far).T).min() < 0.05
@@ -257,7 +257,7 @@ def test_smoothing_never_drops_a_turn(polyline, turn):
 
 def test_dubins_reaches_the_goal_pose():
     from app.paths import _arc_line
-    from app.smoothing import dubins
+    from app.paths.smoothing import dubins
 
     rng = np.random.default_rng(3)
     for _ in range(50):
@@ -285,7 +285,7 @@ GENERATORS = {
 @pytest.mark.parametrize("name", GENERATORS)
 def test_generators_are_followable(name):
     pts = GENERATORS[name]()
-    path = paths.Path(pts)
+    path = paths.TrackedPath(pts)
     assert np.abs(paths.curvature(pts)).max() < 1 / 1.5
     np.testing.assert_allclose(pts[0], [0.0, 0.0], atol=1e-12)
     assert path.start_pose()[2] == pytest.approx(0.0, abs=0.01)  # first chord of an arc
@@ -315,13 +315,13 @@ def test_shipped_files_load_and_are_followable(file):
     pts = paths.load_path(file)
     assert file.stat().st_size < 1_000_000
     assert np.abs(paths.curvature(pts)).max() < 1 / 1.5
-    assert paths.Path(pts).length <= 30.0
+    assert paths.TrackedPath(pts).length <= 30.0
 
 
 def test_shipped_spacings():
-    dense = paths.Path(paths.load_path(PATHS_DIR / "variable_curvature.csv"))
-    sparse = paths.Path(paths.load_path(PATHS_DIR / "constant_curvature.csv"))
-    train = paths.Path(paths.load_path(PATHS_DIR / "gradual_sine.csv"))
+    dense = paths.TrackedPath(paths.load_path(PATHS_DIR / "variable_curvature.csv"))
+    sparse = paths.TrackedPath(paths.load_path(PATHS_DIR / "constant_curvature.csv"))
+    train = paths.TrackedPath(paths.load_path(PATHS_DIR / "gradual_sine.csv"))
     assert dense.spacing == pytest.approx(0.005, rel=0.01)
     assert sparse.spacing == pytest.approx(0.1, rel=0.01)
     assert train.spacing == pytest.approx(0.005, rel=0.01)
@@ -333,7 +333,7 @@ def test_shipped_spacings():
 
 
 def test_path_attributes():
-    path = paths.Path([[0, 0], [1, 0], [1, 1]])
+    path = paths.TrackedPath([[0, 0], [1, 0], [1, 1]])
     np.testing.assert_allclose(path.s, [0, 1, 2])
     np.testing.assert_allclose(path.tangent_yaw, [0, math.pi / 2, math.pi / 2])
     assert path.length == 2.0
@@ -344,11 +344,11 @@ def test_path_attributes():
     np.testing.assert_allclose(path.distance_to_end([[1, 1], [0, 1]]), [0, 1])
     np.testing.assert_allclose(path.point_at(1.5), [1.0, 0.5])
     with pytest.raises(PathError):
-        paths.Path([[0, 0]])
+        paths.TrackedPath([[0, 0]])
 
 
 def test_nearest_index_windowed_matches_global():
-    path = paths.Path(paths.variable_sine())
+    path = paths.TrackedPath(paths.variable_sine())
     rng = np.random.default_rng(2)
     hint = rng.integers(0, len(path), 500)
     xy = path.points[hint] + rng.normal(0.0, 0.2, (500, 2))
@@ -366,7 +366,7 @@ def test_nearest_index_windowed_matches_global():
 
 
 def test_windowed_geometric_errors_match_global():
-    path = paths.Path(paths.figure_eight(spacing=0.05))
+    path = paths.TrackedPath(paths.figure_eight(spacing=0.05))
     rng = np.random.default_rng(3)
     hint = rng.integers(0, len(path), 200)
     xy = path.points[hint] + rng.normal(0.0, 0.05, (200, 2))
@@ -382,7 +382,7 @@ def test_windowed_geometric_errors_match_global():
 
 
 def test_figure_eight_crossing_follows_the_hint():
-    path = paths.Path(paths.figure_eight())
+    path = paths.TrackedPath(paths.figure_eight())
     second = int(np.argmin(np.abs(path.s - path.length / 2)))  # the crossing, second pass
     np.testing.assert_allclose(path.points[second], [0.0, 0.0], atol=0.01)
     probe = [0.01, 0.002]
@@ -403,7 +403,7 @@ def test_batch_of_64_on_a_dense_path_searches_only_the_window(monkeypatch):
     """What keeps per-step queries cheap on a dense path (the speed itself is for a bench):
     a hinted batch looks at the waypoints within the window of its hint, not at all of
     them, and finds the nearest of those."""
-    path = paths.Path(paths.gradual_sine())
+    path = paths.TrackedPath(paths.gradual_sine())
     rng = np.random.default_rng(4)
     hint = rng.integers(0, len(path), 64)
     xy = path.points[hint] + rng.normal(0.0, 0.05, (64, 2))
@@ -429,7 +429,7 @@ def test_batch_of_64_on_a_dense_path_searches_only_the_window(monkeypatch):
 
 
 def test_paper_errors_at_the_last_waypoint_use_the_last_segment():
-    path = paths.Path([[0, 0], [1, 0], [2, 1]])
+    path = paths.TrackedPath([[0, 0], [1, 0], [2, 1]])
     cte, he, idx = path.paper_errors([2.5, 1.0], 0.0)
     assert idx == 2
     assert cte == pytest.approx(0.5)
@@ -437,7 +437,7 @@ def test_paper_errors_at_the_last_waypoint_use_the_last_segment():
 
 
 def test_geometric_errors_beyond_the_end():
-    path = paths.Path(paths.straight(1.0, 0.1))
+    path = paths.TrackedPath(paths.straight(1.0, 0.1))
     cte, _, s_proj = path.geometric_errors([[2.0, 0.0], [-1.0, -1.0]], [0.0, 0.0])
     np.testing.assert_allclose(np.abs(cte), [1.0, math.sqrt(2)])
     np.testing.assert_allclose(s_proj, [1.0, 0.0])
@@ -449,7 +449,7 @@ def test_wrap_angle():
 
 
 def test_pose_at_is_the_point_and_the_heading_there():
-    path = paths.Path(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [2.0, 1.0]]), "steps")
+    path = paths.TrackedPath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [2.0, 1.0]]), "steps")
     assert path.pose_at(0.0) == pytest.approx((0.0, 0.0, 0.0))
     assert path.pose_at(1.0) == pytest.approx((1.0, 0.0, np.pi / 2))  # on the corner
     assert path.pose_at(1.5) == pytest.approx((1.0, 0.5, 0.0))  # the next waypoint's heading

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import time
 import xmlrpc.client
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +26,7 @@ from app.session.export import export_session
 from app.session.format import SessionError, load_session
 from app.session.messages import rpy
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
 ROS_DIST = "/usr/lib/python3/dist-packages"
 CTRL_C_GRACE = 60.0  # s a drive process may take to stop on Ctrl-C (a busy machine)
@@ -110,7 +110,7 @@ def _interrupt(proc: subprocess.Popen, timeout: float = CTRL_C_GRACE) -> str:
     return log
 
 
-def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 60) -> None:
+def _wait_file(path: Path, proc: subprocess.Popen, timeout: float = 60) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists():
         if proc.poll() is not None:
@@ -119,7 +119,7 @@ def _wait_file(path: FsPath, proc: subprocess.Popen, timeout: float = 60) -> Non
         time.sleep(0.05)
 
 
-def _messages(file: FsPath, topic: str) -> list[dict]:
+def _messages(file: Path, topic: str) -> list[dict]:
     if not file.exists():
         return []
     lines = file.read_text().splitlines()
@@ -128,7 +128,7 @@ def _messages(file: FsPath, topic: str) -> list[dict]:
     return [m for m in map(json.loads, lines) if m["topic"] == topic]
 
 
-def _settle(file: FsPath, want: dict[str, int], quiet: float = 1.0,
+def _settle(file: Path, want: dict[str, int], quiet: float = 1.0,
             timeout: float = 30.0) -> None:
     """After the publisher is gone: wait until the echo file holds ``want[topic]`` messages
     per topic, or has not grown for ``quiet`` s (the rest were dropped under load)."""
@@ -167,7 +167,7 @@ def _wait(cond, what: str, timeout: float = 60.0, procs=()) -> None:
         time.sleep(0.05)
 
 
-def _recorded(file: FsPath):
+def _recorded(file: Path):
     """The session recorded so far (None before its header is on disk)."""
     try:
         return load_session(file)
@@ -176,7 +176,7 @@ def _recorded(file: FsPath):
 
 
 @pytest.fixture(scope="module")
-def session_file(tmp_path_factory) -> FsPath:
+def session_file(tmp_path_factory) -> Path:
     """A 12.6 s baseline run recorded through `eval --record`."""
     from app.__main__ import main
 
@@ -383,15 +383,15 @@ def test_limits_and_watchdog():
 
 
 # ------------------------------------------------------------------ exports read back
-def _events_session(tmp_path) -> FsPath:
+def _events_session(tmp_path) -> Path:
     from app.control.baseline import BaselineController
     from app.episode import Episode, sim_config_for
-    from app.paths import Path
+    from app.paths import TrackedPath
     from app.session.recorder import Recorder
     from app.sim.world import World
     from app.task import TaskConfig
 
-    path = Path.from_file(STRAIGHT)
+    path = TrackedPath.from_file(STRAIGHT)
     ep = Episode(World(sim_config_for(path)), path, BaselineController(path),
                  TaskConfig.for_evaluation(path))
     file = tmp_path / "ev.session.jsonl"
@@ -404,7 +404,7 @@ def _events_session(tmp_path) -> FsPath:
             ep.world.set_leg_height("mid")
             ep.event("leg_height", value="mid")
         if k == 90:
-            ep.set_path(Path(path.points[::2], "half"))
+            ep.set_path(TrackedPath(path.points[::2], "half"))
         ep.step()
     rec.close()
     return file
@@ -536,12 +536,12 @@ def test_exported_mcap_reads_back_with_rosbags(tmp_path):
 
 BROWSER_LIVE = r"""
 import sys, threading, time
-from app.paths import Path
+from app.paths import TrackedPath
 from app.ros import drive
 from app.ros.bridge import RosNode, run_live
 from app.session.recorder import Recorder
 
-path = Path.from_file(sys.argv[1])
+path = TrackedPath.from_file(sys.argv[1])
 app = drive.browser_controller_app(path, sys.argv[3], 0)
 get = drive.app_controller_getter(app)
 assert get().name == "manual", get().name

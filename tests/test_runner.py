@@ -14,7 +14,7 @@ import pytest
 
 from app import geometry
 from app.episode import Episode, sim_config_for
-from app.paths import Path, straight
+from app.paths import TrackedPath, straight
 from app.sim.world import World
 from app.task import TaskConfig
 from app.ui.runner import RunnerError
@@ -247,7 +247,7 @@ def test_teleop_holds_for_the_timeout_then_stops_with_ramps():
 
 
 def test_teleop_keeps_formation_in_the_world():
-    path = Path(straight(5.0), "straight")
+    path = TrackedPath(straight(5.0), "straight")
     world = World(sim_config_for(path))
     tele = TeleopController(TeleopConfig(max_v=0.3, max_w=0.4))
     ep = Episode(world, path, tele, TaskConfig(time_limit=1e9))

@@ -125,7 +125,7 @@ def _drawn_poses(server: viser.ViserServer, view) -> dict[str, np.ndarray]:
 
 
 def test_a_replay_frame_is_the_live_frame_it_recorded(tmp_path):
-    from app.paths import Path, straight
+    from app.paths import TrackedPath, straight
     from app.session.recorder import Recorder
     from app.session.replay import Replay
     from app.ui.drawing import PathDrawer
@@ -133,7 +133,7 @@ def test_a_replay_frame_is_the_live_frame_it_recorded(tmp_path):
     from app.ui.runner import SimRunner
     from app.ui.scene import SceneView
 
-    runner = SimRunner(Path(straight(5.0), "straight"))  # not started: commands run here
+    runner = SimRunner(TrackedPath(straight(5.0), "straight"))  # not started: commands run here
     runner.set_mode("baseline").result()
     runner.set_leg_height("mid", "follower").result()
     runner.add_bump_ahead(1.0).result()

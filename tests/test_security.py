@@ -8,13 +8,13 @@ from __future__ import annotations
 import http.client
 import shutil
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
 from app.limits import UPLOAD_MAX_BYTES
-from app.paths import Path, save_path, straight
+from app.paths import TrackedPath, save_path, straight
 from app.safefiles import safe_filename
 from app.ui.access import Access, AccessConfig
 from app.ui.server import App
@@ -35,11 +35,11 @@ def wait_for(cond, timeout: float = 10.0, what: str = "condition"):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def make_app(tmp_path: FsPath, access: AccessConfig | None = None, sessions=True) -> App:
+def make_app(tmp_path: Path, access: AccessConfig | None = None, sessions=True) -> App:
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir(exist_ok=True)
     save_path(paths_dir / "straight_5m.csv", straight(5.0))
-    return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    return App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
                policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
                verbose=False, load_policy_async=False,
                sessions_dir=str(tmp_path / "sessions") if sessions else None,

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +18,7 @@ from app.__main__ import main as app_main
 from app.control.base import IdleController
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
-from app.paths import Path
+from app.paths import TrackedPath
 from app.session.export import ExportError, export_session
 from app.session.format import SessionBusy, SessionError, is_being_recorded, load_session
 from app.session.recorder import Recorder, RecorderError
@@ -27,19 +27,19 @@ from app.sim.world import World
 from app.task import TaskConfig
 from tests.support import wait_for
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
 SINE = ROOT / "paths" / "gradual_sine.csv"
 
 
 def _episode(path_file=STRAIGHT, controller=None) -> Episode:
-    path = Path.from_file(path_file)
+    path = TrackedPath.from_file(path_file)
     world = World(sim_config_for(path))
     return Episode(world, path, controller or BaselineController(path),
                    TaskConfig.for_evaluation(path))
 
 
-def record_demo(file, steps: int = 150) -> FsPath:
+def record_demo(file, steps: int = 150) -> Path:
     """A short baseline run with one of each kind of event."""
     ep = _episode()
     rec = Recorder(file)
@@ -57,7 +57,7 @@ def record_demo(file, steps: int = 150) -> FsPath:
             ep.world.set_payload_friction(0.5)
         ep.step()
     rec.close()
-    return FsPath(file)
+    return Path(file)
 
 
 def _gapless(t: np.ndarray) -> bool:
@@ -112,7 +112,7 @@ def test_recorder_records_payload_changes_path_changes_and_drops(tmp_path):
     rec.attach(ep)
     ep.step()
     ep.world.set_payload("S2")
-    ep.set_path(Path(np.column_stack([np.linspace(0, 3, 50), np.zeros(50)]), "line3"))
+    ep.set_path(TrackedPath(np.column_stack([np.linspace(0, 3, 50), np.zeros(50)]), "line3"))
     for _ in range(400):  # the follower backs away: the payload falls
         ep.step(np.array([0.5, 0.0, -0.5, 0.0, 0.0]))
         if ep.world.state().dropped:
@@ -228,12 +228,12 @@ KILL_SCRIPT = textwrap.dedent("""
     import numpy as np
     from app.control.baseline import BaselineConfig, BaselineController
     from app.episode import Episode, sim_config_for
-    from app.paths import Path
+    from app.paths import TrackedPath
     from app.session.recorder import Recorder
     from app.sim.world import World
     from app.task import TaskConfig
 
-    path = Path.from_file(sys.argv[2])
+    path = TrackedPath.from_file(sys.argv[2])
     ep = Episode(World(sim_config_for(path)), path,
                  BaselineController(path, BaselineConfig(speed=0.15)),
                  TaskConfig(time_limit=1e9))
@@ -295,7 +295,7 @@ def test_sigkill_at_61s_keeps_the_first_60s_complete(tmp_path):
 
 # ----------------------------------------------------------------------- damaged sessions
 @pytest.fixture(scope="module")
-def good_session(tmp_path_factory) -> FsPath:
+def good_session(tmp_path_factory) -> Path:
     return record_demo(tmp_path_factory.mktemp("good") / "good.session.jsonl", steps=100)
 
 
@@ -367,7 +367,7 @@ def test_export_of_a_truncated_session_warns_and_exports(good_session, tmp_path,
 
 
 # --------------------------------------------------------------------------- export errors
-def _make_unwritable(folder: FsPath):
+def _make_unwritable(folder: Path):
     """Return an undo function. Root ignores permissions, so as root use chattr +i."""
     if os.geteuid() != 0:
         folder.chmod(0o555)
@@ -535,7 +535,7 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
     sessions = tmp_path / "sessions"
     sessions.mkdir()
     shutil.copy(good_session, sessions / "demo.session.jsonl")
-    runner = SimRunner(Path.from_file(STRAIGHT))
+    runner = SimRunner(TrackedPath.from_file(STRAIGHT))
     server = viser.ViserServer(port=0, verbose=False)
     try:
         scene = SceneView(server, PathDrawer(), runner.world.model)

@@ -90,7 +90,7 @@ def test_one_action_pipeline_previous_action_is_what_was_sent():
     applied = perturb_action(sent, 0.05, np.random.default_rng(0))
     assert not np.allclose(applied, sent) and (np.abs(applied) <= [0.5, 1, 0.5, 0.5, 1]).all()
     # An episode with action noise: the observation's previous action is the clean one.
-    path = P.Path(P.straight(5.0, 0.005))
+    path = P.TrackedPath(P.straight(5.0, 0.005))
     ep = Episode(World(sim_config_for(path)), path, IdleController(),
                  TaskConfig(action_noise=0.05))
     step = ep.step(command=[0.3, 0.1, 0.3, 0.0, 0.1])
@@ -99,7 +99,7 @@ def test_one_action_pipeline_previous_action_is_what_was_sent():
 
 
 def _task_for(points):
-    return PathTask(P.Path(points), 1, TaskConfig())
+    return PathTask(P.TrackedPath(points), 1, TaskConfig())
 
 
 def test_terminations_fire_when_they_should():
@@ -135,7 +135,7 @@ def test_terminations_fire_when_they_should():
 
 def test_closed_path_does_not_complete_at_the_start():
     task = _task_for(P.figure_eight(radius=2.0))
-    start = P.Path(P.figure_eight(radius=2.0)).start_pose()
+    start = P.TrackedPath(P.figure_eight(radius=2.0)).start_pose()
     x, y, yaw = start
     r = task.reset(_poses((x + 0.275, y, yaw), (x - 0.275, y, yaw), (x, y, yaw)),
                    np.array([0.55]))
@@ -162,7 +162,7 @@ def test_cross_track_error_unsigned_in_obs_signed_in_extra_and_the_preview():
 
 
 def test_episode_uses_the_task_and_reports_both_metrics():
-    path = P.Path(P.straight(5.0, 0.005))
+    path = P.TrackedPath(P.straight(5.0, 0.005))
     ep = Episode(World(sim_config_for(path)), path, IdleController())
     for _ in range(5):
         step = ep.step()

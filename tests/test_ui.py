@@ -6,7 +6,7 @@ tests/test_runner.py. None of it needs a trained policy."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path as FsPath
+from pathlib import Path
 from types import SimpleNamespace
 
 import mujoco
@@ -15,7 +15,7 @@ import pytest
 import viser
 from viser import UploadedFile
 
-from app.paths import MAX_PATH_BYTES, Path
+from app.paths import MAX_PATH_BYTES, TrackedPath
 from app.ui.actions import UserError
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer, ground_point
@@ -23,7 +23,7 @@ from app.ui.server import App, main
 from app.ui.wsclient import BackgroundClients
 from tests.support import FakeClock, advance_runner, run_until, wait_for
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def ev(cid, value=None):
@@ -36,7 +36,7 @@ def _app(tmp_path, **kw) -> App:
     paths_dir.mkdir()
     for name in ("straight_5m.csv", "lane_change.csv"):
         shutil.copy(ROOT / "paths" / name, paths_dir / name)
-    return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    return App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
                policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
                verbose=False, load_policy_async=False, **kw).start()
 
@@ -274,7 +274,7 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
         assert np.hypot(*(snap.payload_pos[:2] - p.points[0])) < 0.05
         target = a.save_path(cid, "../My Path!")
         assert target.name == "my_path.csv" and target.parent == a.paths_dir
-        assert Path.from_file(target).points == pytest.approx(p.points)
+        assert TrackedPath.from_file(target).points == pytest.approx(p.points)
         with pytest.raises(UserError, match="exists"):
             a.save_path(cid, "my path")
         with pytest.raises(UserError):

@@ -14,14 +14,14 @@ import os
 import shutil
 import sys
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
 
 from app.model import scene as model_scene
-from app.paths import Path
+from app.paths import TrackedPath
 from app.ui.server import App
 from tests.support import FakeClock, advance_runner, run_until
 from tests.support import wait_for as shared_wait_for
@@ -30,7 +30,7 @@ CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--disable-quic", "--no-first-run"]
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
 CANVAS = 'canvas[data-engine^="three.js"]'
 
@@ -80,7 +80,7 @@ def app(tmp_path):
     sys.setswitchinterval(0.001)
     # The physics and the teleop timeout run on a clock that only the test moves: the
     # simulation advances exactly as far as each step needs, however slow the page is.
-    a = App(Path.from_file(paths_dir / "gradual_sine.csv"), port=0,
+    a = App(TrackedPath.from_file(paths_dir / "gradual_sine.csv"), port=0,
             policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
             verbose=False, load_policy_async=False, clock=FakeClock()).start()
     yield a

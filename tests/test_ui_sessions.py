@@ -4,12 +4,12 @@ download as MCAP, ROS bag or CSV."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path as FsPath
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-from app.paths import Path
+from app.paths import TrackedPath
 from app.session.replay import Replay
 from app.ui.server import App
 from tests.test_ui import ROOT, connect, wait_for
@@ -20,7 +20,7 @@ def recording_app(tmp_path):
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir()
     shutil.copy(ROOT / "paths" / "straight_5m.csv", paths_dir / "straight_5m.csv")
-    a = App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    a = App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
             policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
             verbose=False, load_policy_async=False,
             sessions_dir=str(tmp_path / "sessions")).start()
@@ -71,7 +71,7 @@ def test_app_records_replays_and_downloads(recording_app, tmp_path):
         for fmt in ("MCAP", "ROS bag", "CSV"):
             panel2.replay._guarded(lambda fmt=fmt: panel2.replay._download(
                 SimpleNamespace(client=client, target=SimpleNamespace(value=fmt))))
-        assert [FsPath(n).suffix for n, _ in sent][:2] == [".mcap", ".bag"]
+        assert [Path(n).suffix for n, _ in sent][:2] == [".mcap", ".bag"]
         assert all(len(d) > 1000 for _, d in sent)
         panel2.replay.refresh()
         panel2.replay.file_dd.value = app.recorder.file.name

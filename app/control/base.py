@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app import geometry
-from app.paths import Path
+from app.paths import TrackedPath
 from app.task import ACTION_LIMITS
 
 
@@ -21,7 +21,7 @@ class ControlInput:
     time: float
     poses: np.ndarray  # (3, 3): ego, follower, payload as (x, y, yaw)
     obs: np.ndarray  # (17,) the paper node's inputs (with noise if the task adds it)
-    path: Path | None
+    path: TrackedPath | None
     extra: np.ndarray | None = None  # (9,) signed cross-track error + path preview (task.py)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.control.base import ControlInput, Controller, command_from_body_twists
-from app.paths import Path
+from app.paths import TrackedPath
 from app.task import ACTION_LIMITS, SEARCH_WINDOW
 
 
@@ -30,7 +30,7 @@ class BaselineConfig:
 class BaselineController(Controller):
     name = "baseline"
 
-    def __init__(self, path: Path | None = None, config: BaselineConfig | None = None):
+    def __init__(self, path: TrackedPath | None = None, config: BaselineConfig | None = None):
         self.config = config or BaselineConfig()
         self.path = path
         self._hint: int | None = None  # payload's nearest waypoint, kept between steps
@@ -38,8 +38,8 @@ class BaselineController(Controller):
     def reset(self) -> None:
         self._hint = None
 
-    def _point(self, path: Path, s: np.ndarray) -> np.ndarray:
-        """Path point at arc length s, extended straight beyond both ends."""
+    def _point(self, path: TrackedPath, s: np.ndarray) -> np.ndarray:
+        """Point at arc length s, extended straight beyond both ends."""
         pts = path.point_at(s)
         before, after = s < 0.0, s > path.length
         t0, t1 = path.tangent_yaw[0], path.tangent_yaw[-1]

@@ -42,7 +42,7 @@ from app.task import (
     sanitize_action,
 )
 
-GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths.py", "paths/gradual_sine.csv"))
+GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths/__init__.py", "paths/gradual_sine.csv"))
 TERM_NAMES = ("track", "speed", "smooth", "positive", "penalty_bad_distance",
               "penalty_dropped", "penalty_off_path", "before_clip", "total")
 CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics")
@@ -91,7 +91,7 @@ class WorldBatch:
         self.n = len(self.ids)
         self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward)
-        self.path_objs = [P.Path(pts, name) for name, pts in config.paths]
+        self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # Worlds that share a path share one batched PathTask (paths without worlds: none).
         groups = [(k, np.flatnonzero(self.path_of == k)) for k in range(len(self.path_objs))]

@@ -15,7 +15,7 @@ import json
 import math
 import multiprocessing as mp
 import sys
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
@@ -39,7 +39,7 @@ def _run(job) -> dict:
     from app.control.policy import PolicyController
     from app.evaluate import run_episode
 
-    path = P.Path(pts, name)
+    path = P.TrackedPath(pts, name)
     r = run_episode(path, PolicyController.load(policy), payload, height)
     r.update(path=name, spacing=path.spacing)
     return r
@@ -77,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", help="JSON lines file to append the summaries to")
     p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
     args = p.parse_args(argv)
-    files: list[FsPath] = []
-    for t in map(FsPath, args.targets):
+    files: list[Path] = []
+    for t in map(Path, args.targets):
         if t.is_dir():
             exports = sorted(t.glob("export_*/policy.pt"),
                              key=lambda f: int(f.parent.name.split("_")[1]))[:: args.every]

@@ -31,7 +31,7 @@ import numpy as np
 
 from app import geometry
 from app.control.base import ControlInput, Controller
-from app.paths import Path
+from app.paths import TrackedPath
 from app.ros.env import (
     import_ros,
     make_array,
@@ -248,7 +248,7 @@ def _planar(p6) -> list[float]:
     return [p6[0], p6[1], p6[5]]
 
 
-def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: Path, *,
+def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: TrackedPath, *,
              limits: TwistLimits = DEFAULT_LIMITS, watchdog_timeout: float = WATCHDOG_TIMEOUT,
              recorder=None, duration: float | None = None, wait: float = 10.0,
              stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False,
@@ -337,7 +337,7 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
 
 
 # ---------------------------------------------------------------------------------- sim
-def run_sim(node: RosNode, world, path: Path, *, limits: TwistLimits = DEFAULT_LIMITS,
+def run_sim(node: RosNode, world, path: TrackedPath, *, limits: TwistLimits = DEFAULT_LIMITS,
             cmd_timeout: float = WATCHDOG_TIMEOUT, recorder=None,
             duration: float | None = None, realtime: float = 1.0,
             should_stop: Callable[[], bool] = lambda: False, clock: Clock = MONOTONIC) -> int:

@@ -160,9 +160,9 @@ def main(argv: list[str]) -> int:
             for w in session.warnings:
                 print(f"warning: {w}", file=sys.stderr)
         else:
-            from app.paths import Path
+            from app.paths import TrackedPath
 
-            path = Path.from_file(args.path)
+            path = TrackedPath.from_file(args.path)
         if args.mode == "live" and args.controller == "browser":
             app = browser_controller_app(path, args.policy, args.port)
             controller = app_controller_getter(app)

@@ -22,7 +22,7 @@ import json
 import os
 import sys
 import tempfile
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
@@ -49,14 +49,14 @@ class ExportError(OSError):
     """The export cannot be written (one line naming the output and the problem)."""
 
 
-def default_output(session_file: str | os.PathLike, fmt: str, split: bool = False) -> FsPath:
+def default_output(session_file: str | os.PathLike, fmt: str, split: bool = False) -> Path:
     stem = session_stem(session_file)
     if fmt == "csv" and split:
         return stem.with_name(stem.name + "_csv")
     return stem.with_name(stem.name + EXTENSIONS[fmt])
 
 
-def _check_output(out: FsPath, session_file: FsPath, force: bool = True,
+def _check_output(out: Path, session_file: Path, force: bool = True,
                   folder: bool = False) -> None:
     """Refuse an output that is not (or will not be) a regular file (a folder for
     ``folder``), is the session itself, or exists without ``force``."""
@@ -86,7 +86,7 @@ def _check_output(out: FsPath, session_file: FsPath, force: bool = True,
 class _Atomic:
     """A temporary file beside ``out``, renamed onto it on success, removed on failure."""
 
-    def __init__(self, out: FsPath):
+    def __init__(self, out: Path):
         self.out = out
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
@@ -94,9 +94,9 @@ class _Atomic:
             raise ExportError(f"cannot write {out}: folder {out.parent} is not writable "
                               f"({exc.strerror or exc})") from None
         os.close(fd)
-        self.tmp = FsPath(tmp)
+        self.tmp = Path(tmp)
 
-    def __enter__(self) -> FsPath:
+    def __enter__(self) -> Path:
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -116,7 +116,7 @@ class _Atomic:
 
 
 # --------------------------------------------------------------------------------- MCAP
-def write_mcap(session: Session, out: FsPath) -> dict[str, int]:
+def write_mcap(session: Session, out: Path) -> dict[str, int]:
     from mcap_ros2.writer import Writer
 
     counts: dict[str, int] = {}
@@ -191,7 +191,7 @@ def _ros1_name(ros2_type: str) -> str:
     return ros2_type  # rosbags names ROS 1 types pkg/msg/Type too
 
 
-def write_bag(session: Session, out: FsPath) -> dict[str, int]:
+def write_bag(session: Session, out: Path) -> dict[str, int]:
     try:
         from rosbags.rosbag1 import Writer
     except ImportError:
@@ -284,7 +284,7 @@ def _fmt(v: float) -> str:
     return "" if not np.isfinite(v) else repr(round(float(v), 6))
 
 
-def write_csv(s: Session, out: FsPath) -> None:
+def write_csv(s: Session, out: Path) -> None:
     table = csv_table(s)
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -293,7 +293,7 @@ def write_csv(s: Session, out: FsPath) -> None:
             w.writerow([_fmt(v) for v in row])
 
 
-def write_csv_split(s: Session, folder: FsPath) -> list[str]:
+def write_csv_split(s: Session, folder: Path) -> list[str]:
     """The paper's logger folder: headerless CSVs (np.savetxt style) + metadata.json."""
     try:
         folder.mkdir(exist_ok=True)
@@ -333,8 +333,8 @@ def export_session(session_file: str | os.PathLike, fmt: str,
     Raises :class:`SessionError` (bad or busy session) or :class:`ExportError` (output)."""
     if fmt not in FORMATS:
         raise ValueError(f"--to: expected one of {', '.join(FORMATS)}, got {fmt!r}")
-    src = FsPath(session_file)
-    dest = FsPath(out) if out is not None else default_output(src, fmt, split)
+    src = Path(session_file)
+    dest = Path(out) if out is not None else default_output(src, fmt, split)
     try:
         check_input(src, SESSION_MAX_BYTES)  # before anything opens it (a FIFO would hang)
     except FileRefused as exc:
@@ -370,9 +370,9 @@ def export_session(session_file: str | os.PathLike, fmt: str,
 
 def export_bytes(session_file: str | os.PathLike, fmt: str) -> tuple[bytes, str]:
     """The export as bytes and a file name, for the browser's download button."""
-    src = FsPath(session_file)
+    src = Path(session_file)
     with tempfile.TemporaryDirectory(prefix="diablo-export-") as tmpdir:
-        out = FsPath(tmpdir) / default_output(src, fmt).name
+        out = Path(tmpdir) / default_output(src, fmt).name
         export_session(src, fmt, out)
         return out.read_bytes(), out.name
 

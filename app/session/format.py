@@ -32,7 +32,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
@@ -93,7 +93,7 @@ class Event:
 class Session:
     """A loaded recording: per-sample arrays (N rows) and the events."""
 
-    file: FsPath
+    file: Path
     header: dict
     t: np.ndarray
     sim_t: np.ndarray
@@ -152,9 +152,9 @@ class Session:
         return out
 
 
-def session_stem(file: str | os.PathLike) -> FsPath:
+def session_stem(file: str | os.PathLike) -> Path:
     """``dir/run.session.jsonl`` -> ``dir/run`` (the base for export file names)."""
-    p = FsPath(file)
+    p = Path(file)
     name = p.name
     for suffix in (SESSION_SUFFIX, ".jsonl", ".json"):
         if name.endswith(suffix) and len(name) > len(suffix):
@@ -215,7 +215,7 @@ def _scalar(value, key: str, where: str) -> float:
     return float(value)
 
 
-def _read(path: FsPath, limit: int) -> tuple[list[bytes], bool]:
+def _read(path: Path, limit: int) -> tuple[list[bytes], bool]:
     """The file's lines (a regular file of at most ``limit`` bytes) and whether it ends
     with a newline."""
     from app.safefiles import FileRefused, read_limited
@@ -247,7 +247,7 @@ def _parse(data: bytes):
         return exc
 
 
-def _header(path: FsPath, lines: list[bytes], ends_with_newline: bool) -> dict:
+def _header(path: Path, lines: list[bytes], ends_with_newline: bool) -> dict:
     header = _parse(lines[0])
     if isinstance(header, Exception) or not isinstance(header, dict):
         if len(lines) == 1 and not ends_with_newline and lines[0].lstrip().startswith(b"{"):
@@ -316,7 +316,7 @@ class _Columns:
         return a.reshape(count, n) if n else a.reshape(count)
 
 
-def _body(path: FsPath, lines: list[bytes], ends_with_newline: bool, cols: _Columns,
+def _body(path: Path, lines: list[bytes], ends_with_newline: bool, cols: _Columns,
           warnings: list[str]) -> dict | None:
     """Read the lines after the header into ``cols``; returns the footer (None if absent)."""
     footer = None
@@ -359,7 +359,7 @@ def load_session(file: str | os.PathLike, limit: int = SESSION_MAX_BYTES) -> Ses
     """Load a session file (a regular file of at most ``limit`` bytes). A truncated last
     line (a crash) is skipped with a warning in ``session.warnings``; any other damage
     raises :class:`SessionError`."""
-    path = FsPath(file)
+    path = Path(file)
     lines, ends_with_newline = _read(path, limit)
     header = _header(path, lines, ends_with_newline)
     cols = _Columns(_nq(header))
@@ -393,7 +393,7 @@ except ImportError:  # pragma: no cover - not Linux/macOS
     _fcntl = None
 
 
-def lock_for_recording(fd: int, path: FsPath) -> None:
+def lock_for_recording(fd: int, path: Path) -> None:
     """Take the recorder's exclusive lock on an open session file (released by the kernel
     when the process dies, so a crash never leaves a stale lock)."""
     if _fcntl is None:

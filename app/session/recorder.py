@@ -31,7 +31,7 @@ import threading
 import time
 from dataclasses import asdict, is_dataclass
 from datetime import UTC, datetime
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
@@ -93,7 +93,7 @@ class Recorder:
 
     def __init__(self, file: str | os.PathLike, *, source: str = "app",
                  flush_interval: float = 0.25, max_pending: int = 3000):
-        self.file = FsPath(file)
+        self.file = Path(file)
         self.source = source
         self.flush_interval = float(flush_interval)
         self.max_pending = int(max_pending)
@@ -166,7 +166,7 @@ class Recorder:
     def begin(self, *, config=None, path=None, controller: str = "", bumps=None,
               leg=None, task=None, extra: dict | None = None, t0_unix: float | None = None
               ) -> None:
-        """Write the header. ``path`` is an :class:`app.paths.Path` or (N, 2) points."""
+        """Write the header. ``path`` is an :class:`app.paths.TrackedPath` or (N, 2) points."""
         if self._begun:
             raise RuntimeError("Recorder.begin: the header is already written")
         self._begun = True

@@ -9,14 +9,14 @@ message for a notification); nothing changes then. Panels call these; so do the 
 from __future__ import annotations
 
 import re
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
 from app.limits import LIMITS, UPLOAD_MAX_BYTES, LimitError, choose
-from app.pathcheck import check_user_path, prepare_user_path
-from app.paths import Path, PathError, parse_path_text, sanitize_path_name
+from app.paths import PathError, TrackedPath, parse_path_text, sanitize_path_name
 from app.paths import save_path as _save_path
+from app.paths.checks import check_user_path, prepare_user_path
 from app.safefiles import safe_filename
 from app.ui.clients import ControlLock
 from app.ui.drawing import SPACINGS, PathDrawer
@@ -47,7 +47,7 @@ def _choose(value, options, what: str) -> str:
         raise UserError(str(exc)) from None
 
 
-def _prepared(path: Path) -> tuple[Path, list[str]]:
+def _prepared(path: TrackedPath) -> tuple[TrackedPath, list[str]]:
     try:
         return prepare_user_path(path)
     except PathError as exc:
@@ -56,11 +56,11 @@ def _prepared(path: Path) -> tuple[Path, list[str]]:
 
 class Actions:
     def __init__(self, runner: SimRunner, lock: ControlLock, drawer: PathDrawer,
-                 paths_dir: str | FsPath = "paths"):
+                 paths_dir: str | Path = "paths"):
         self.runner = runner
         self.lock = lock
         self.drawer = drawer
-        self.paths_dir = FsPath(paths_dir)
+        self.paths_dir = Path(paths_dir)
         self.bump_height = 0.03
         self.place_bump_armed: int | None = None  # client whose next click places a bump
         self.paths_version = 0  # bumps when a path is saved (the panels refresh their list)
@@ -178,18 +178,18 @@ class Actions:
         except OSError:
             return []
 
-    def load_path(self, cid: int, name: str) -> Path:
+    def load_path(self, cid: int, name: str) -> TrackedPath:
         self.lock.check(cid)
         name = _choose(name, self.list_paths(), f"path file in {self.paths_dir.name}/")
         try:
-            path = Path(Path.from_file(self.paths_dir / name).points, name)
+            path = TrackedPath(TrackedPath.from_file(self.paths_dir / name).points, name)
         except PathError as exc:
             raise UserError(str(exc).replace(str(self.paths_dir / name), name)) from None
         path, self.path_notes = _prepared(path)
         self._wait(self.runner.set_path(path))
         return path
 
-    def upload_path(self, cid: int, filename: str, content: bytes) -> Path:
+    def upload_path(self, cid: int, filename: str, content: bytes) -> TrackedPath:
         """A CSV the browser uploaded (its size was bounded while it streamed in, see
         :mod:`app.ui.inbound`); its name is reduced to a harmless one."""
         self.lock.check(cid)
@@ -204,7 +204,7 @@ class Actions:
         except UnicodeDecodeError:
             raise UserError(f"{name}: not a UTF-8 text file") from None
         try:
-            path = Path(parse_path_text(text, name), name)
+            path = TrackedPath(parse_path_text(text, name), name)
         except PathError as exc:
             raise UserError(str(exc)) from None
         path, self.path_notes = _prepared(path)
@@ -215,7 +215,7 @@ class Actions:
         self.lock.check(cid)
         self._wait(self.runner.place_at_start())
 
-    def save_path(self, cid: int, name: str) -> FsPath:
+    def save_path(self, cid: int, name: str) -> Path:
         self.lock.check(cid)
         try:
             stem = sanitize_path_name(str(name))
@@ -260,7 +260,7 @@ class Actions:
         self.lock.check(cid)
         self.drawer.cancel()
 
-    def draw_finish(self, cid: int, spacing_label: str = "dense (0.005 m)") -> Path:
+    def draw_finish(self, cid: int, spacing_label: str = "dense (0.005 m)") -> TrackedPath:
         """Smooth the drawing into the path (what the smoother did is in
         ``drawer.notes``); a path that breaks the bounds is refused, the drawing kept."""
         self.lock.check(cid)

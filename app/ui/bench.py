@@ -16,11 +16,11 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 
-from app.paths import Path
+from app.paths import TrackedPath
 
-ROOT = FsPath(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[2]
 TARGET_MISSED = 0.01
 TARGET_UPDATES = 30.0
 
@@ -31,7 +31,7 @@ def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
 
     sys.setswitchinterval(0.001)
     path_file = path or str(ROOT / "paths" / "gradual_sine.csv")
-    app = App(Path.from_file(path_file), port=0, policy_file=None, verbose=False,
+    app = App(TrackedPath.from_file(path_file), port=0, policy_file=None, verbose=False,
               load_policy_async=False, paths_dir=str(ROOT / "paths")).start()
     proc = None
     try:

@@ -17,7 +17,7 @@ from app.control.baseline import BaselineController
 from app.limits import LIMITS, LimitError
 from app.model import dimensions as D
 from app.model import scene as model_scene
-from app.paths import Path
+from app.paths import TrackedPath
 from app.sim.world import ROBOTS
 
 if TYPE_CHECKING:
@@ -112,10 +112,10 @@ class RunnerCommands:
     def set_mode(self: SimRunner, mode: str) -> Future:
         return self.submit(lambda r: r.switch_mode(mode))
 
-    def set_path(self: SimRunner, path: Path, place: bool = True) -> Future:
+    def set_path(self: SimRunner, path: TrackedPath, place: bool = True) -> Future:
         """Use ``path``; ``place`` puts the robots at its start (and pauses)."""
-        if not isinstance(path, Path):
-            raise RunnerError("path: not a Path")
+        if not isinstance(path, TrackedPath):
+            raise RunnerError("path: not a TrackedPath")
 
         def do(r: SimRunner) -> None:
             r.episode.set_path(path)

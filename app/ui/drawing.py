@@ -2,7 +2,7 @@
 
 A :class:`PathDrawer` holds one draft at a time (the controlling client's). ``finish``
 turns the clicked corners into a path the robots can follow: corners rounded to a minimum
-turn radius (:func:`app.smoothing.smooth_path`: a turn too tight for it is kept as a loop
+turn radius (:func:`app.paths.smoothing.smooth_path`: a turn too tight for it is kept as a loop
 around the clicked corner, never dropped, and ``notes`` says so) and sampled densely
 (0.005 m, like the paper's variable-curvature paths) or sparsely (0.1 m, like its
 constant-curvature ones).
@@ -18,8 +18,8 @@ from collections.abc import Callable
 import numpy as np
 
 from app.limits import MIN_TURN_RADIUS
-from app.paths import Path, PathError
-from app.smoothing import smooth_path, smooth_polyline
+from app.paths import PathError, TrackedPath
+from app.paths.smoothing import smooth_path, smooth_polyline
 
 SPACINGS = {"dense (0.005 m)": 0.005, "sparse (0.1 m)": 0.1}
 MAX_DRAFT_POINTS = 200
@@ -117,8 +117,8 @@ class PathDrawer:
             return None
 
     def finish(self, spacing: float, name: str = "drawn",
-               check: Callable[[Path], Path] | None = None) -> Path:
-        """Smooth and sample the draft into a :class:`Path` (``check`` may refuse it); the
+               check: Callable[[TrackedPath], TrackedPath] | None = None) -> TrackedPath:
+        """Smooth and sample the draft into a :class:`TrackedPath` (``check`` may refuse it); the
         draft ends on success and is kept on failure (a PathError says why)."""
         pts = self.draft()
         if len(pts) < 2:
@@ -126,7 +126,7 @@ class PathDrawer:
         if not (isinstance(spacing, float) and spacing > 0):
             raise PathError(f"drawing: bad spacing {spacing!r}")
         smooth = smooth_path(pts, MIN_TURN_RADIUS, spacing, source=name)
-        path = Path(smooth.points, name)
+        path = TrackedPath(smooth.points, name)
         if check is not None:
             check(path)
         self.notes = smooth.notes

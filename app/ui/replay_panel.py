@@ -33,12 +33,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
 from app.limits import SESSION_MAX_BYTES_UI, choose
-from app.paths import Path
+from app.paths import TrackedPath
 from app.safefiles import check_input
 from app.session.replay import Replay
 from app.ui.text import md
@@ -53,19 +53,20 @@ REPLAY_PATH_VERSION = -1_000_000  # negative versions never collide with the liv
 
 
 class FrameCache:
-    """Per-replay data that :func:`snapshot_from_frame` needs (Path objects)."""
+    """Per-replay data that :func:`snapshot_from_frame` needs (TrackedPath objects)."""
 
     def __init__(self, replay: Replay):
         self.replay = replay
-        self._paths: dict[int, tuple[Path, int]] = {}
+        self._paths: dict[int, tuple[TrackedPath, int]] = {}
 
-    def path_at(self, t: float, fallback: Path) -> tuple[Path, int]:
+    def path_at(self, t: float, fallback: TrackedPath) -> tuple[TrackedPath, int]:
         pts = self.replay.path_at(t)
         if pts is None or len(pts) < 2:
             return fallback, REPLAY_PATH_VERSION
         key = id(pts)
         if key not in self._paths:
-            self._paths[key] = (Path(pts, "replay"), REPLAY_PATH_VERSION - len(self._paths) - 1)
+            version = REPLAY_PATH_VERSION - len(self._paths) - 1
+            self._paths[key] = (TrackedPath(pts, "replay"), version)
         return self._paths[key]
 
 
@@ -99,13 +100,13 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
 class ReplayPanel:
     """Open, play, scrub and export recorded sessions."""
 
-    def __init__(self, gui, *, sessions_dir: str | FsPath, template: Callable[[], object],
+    def __init__(self, gui, *, sessions_dir: str | Path, template: Callable[[], object],
                  show: Callable[[object], None], on_open: Callable[[], None] | None = None,
                  on_close: Callable[[], None] | None = None,
                  may_download: Callable[[], None] | None = None,
                  limit: int = SESSION_MAX_BYTES_UI):
         self.gui = gui
-        self.dir = FsPath(sessions_dir)
+        self.dir = Path(sessions_dir)
         self.may_download = may_download or (lambda: None)  # raises to refuse
         self.limit = int(limit)
         self.template = template
@@ -158,7 +159,7 @@ class ReplayPanel:
         except (OSError, ValueError) as exc:
             self.status.content = f"**Not done:** {md(str(exc).replace(str(self.dir), ''))}"
 
-    def _selected(self) -> FsPath:
+    def _selected(self) -> Path:
         """The selected session, if it is one the server lists (the browser can send any
         value for a dropdown), a regular file within the size limit."""
         name = self.file_dd.value
@@ -168,7 +169,7 @@ class ReplayPanel:
         return check_input(self.dir / name, self.limit)
 
     # ---------------------------------------------------------------------- replay
-    def open(self, file: str | FsPath) -> Replay:
+    def open(self, file: str | Path) -> Replay:
         replay = Replay.load(file, self.limit)
         if len(replay) == 0:
             raise ValueError(f"{file}: the session has no frames")
@@ -180,7 +181,7 @@ class ReplayPanel:
                                                               replay.start + 0.02)
         self.slider.disabled = False
         warn = f" ({replay.warnings[0]})" if replay.warnings else ""
-        self.status.content = (f"**{md(FsPath(file).name)}**: {replay.duration:.1f} s, "
+        self.status.content = (f"**{md(Path(file).name)}**: {replay.duration:.1f} s, "
                                f"{len(replay)} frames{md(warn)}")
         self.seek(self.t)
         return replay

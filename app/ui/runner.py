@@ -33,7 +33,7 @@ from app.control.base import Controller, IdleController
 from app.control.baseline import BaselineController
 from app.control.policy import load_policy
 from app.episode import Episode, EpisodeStep, sim_config_for
-from app.paths import Path
+from app.paths import TrackedPath
 from app.sim.world import CONTROL_DT, SimConfig, World, resolve_height
 from app.task import TaskConfig
 from app.ui.commands import (
@@ -73,7 +73,7 @@ class RunnerStats:
 class SimRunner(RunnerCommands):
     """Runs one episode in real time on its own thread; see the module docstring."""
 
-    def __init__(self, path: Path, *, policy_file: str | None = None, payload: str = "S1",
+    def __init__(self, path: TrackedPath, *, policy_file: str | None = None, payload: str = "S1",
                  height: float | str = "max", seed: int = 0, mode: str | None = None,
                  load_policy_async: bool = False,
                  clock: Callable[[], float] = time.perf_counter):

@@ -10,23 +10,23 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 
 from app.cli import CliError, Parser, fail, seed_type, terminate_on_signals
 from app.limits import POLICY_MAX_BYTES
-from app.pathcheck import prepare_user_path
-from app.paths import Path, PathError
+from app.paths import PathError, TrackedPath
+from app.paths.checks import prepare_user_path
 from app.safefiles import check_input
 from app.ui.access import AccessConfig, AccessError
 
-ROOT = FsPath(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PATH = "paths/gradual_sine.csv"
 DEFAULT_POLICY = "policies/policy.pt"
 
 
 def _default(rel: str) -> str:
     """``rel`` from the working directory if it is there, else from the repository."""
-    return rel if FsPath(rel).exists() else str(ROOT / rel)
+    return rel if Path(rel).exists() else str(ROOT / rel)
 
 
 def parser() -> Parser:
@@ -55,18 +55,18 @@ def parser() -> Parser:
     return p
 
 
-def _check(args) -> tuple[Path, AccessConfig]:
+def _check(args) -> tuple[TrackedPath, AccessConfig]:
     if not (0 <= args.port <= 65535):
         raise CliError(f"--port: must be 0..65535, got {args.port}")
     try:
-        path = prepare_user_path(Path.from_file(args.path))[0]
+        path = prepare_user_path(TrackedPath.from_file(args.path))[0]
     except PathError as exc:
         raise CliError(f"--path: {exc}") from None
-    if not FsPath(args.paths_dir).is_dir():
+    if not Path(args.paths_dir).is_dir():
         raise CliError(f"--paths-dir: {args.paths_dir} is not a directory")
-    if FsPath(args.policy).exists() or FsPath(args.policy).is_symlink():
+    if Path(args.policy).exists() or Path(args.policy).is_symlink():
         check_input(args.policy, POLICY_MAX_BYTES, "--policy")
-    sessions = FsPath(args.sessions_dir)
+    sessions = Path(args.sessions_dir)
     if not args.no_record and sessions.exists() and not sessions.is_dir():
         raise CliError(f"--sessions-dir: {sessions} is not a directory")
     access = AccessConfig(host=args.host, token=args.token, viewer_token=args.viewer_token,

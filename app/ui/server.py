@@ -18,11 +18,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import viser
 
-from app.paths import Path
+from app.paths import TrackedPath
 from app.ui.access import DRIVER, VIEWER, Access, AccessConfig
 from app.ui.actions import Actions
 from app.ui.clients import ControlLock, NotInControl
@@ -33,12 +33,12 @@ from app.ui.panels import HANDLE_RANGE, ClientPanel
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
 
-ROOT = FsPath(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _default(rel: str) -> str:
     """``rel`` from the working directory if it is there, else from the repository."""
-    return rel if FsPath(rel).exists() else str(ROOT / rel)
+    return rel if Path(rel).exists() else str(ROOT / rel)
 
 
 DEFAULT_PATH = "paths/gradual_sine.csv"
@@ -62,7 +62,7 @@ def check_port_free(host: str, port: int) -> None:
 
 
 class App:
-    def __init__(self, path: Path, *, host: str = "127.0.0.1", port: int = 8080,
+    def __init__(self, path: TrackedPath, *, host: str = "127.0.0.1", port: int = 8080,
                  policy_file: str | None = DEFAULT_POLICY, paths_dir: str = "paths",
                  verbose: bool = True, load_policy_async: bool = True, seed: int = 0,
                  sessions_dir: str | None = None, access: AccessConfig | None = None,
@@ -73,7 +73,7 @@ class App:
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
                                 load_policy_async=load_policy_async, clock=clock)
         # Every run is recorded (any mode) into sessions_dir; None records nothing.
-        self.sessions_dir = FsPath(sessions_dir) if sessions_dir else None
+        self.sessions_dir = Path(sessions_dir) if sessions_dir else None
         self.recorder = None
         if self.sessions_dir is not None:
             self.sessions_dir.mkdir(parents=True, exist_ok=True)
@@ -247,12 +247,12 @@ class App:
                 self._click_cbs.pop(cid, None)
 
     # ------------------------------------------------------------------ recording
-    def new_recording(self) -> FsPath:
+    def new_recording(self) -> Path:
         """Close the current session file (it can then be downloaded) and start a new one.
         Runs on the physics thread, between steps."""
         from app.session.recorder import Recorder
 
-        def do(r: SimRunner) -> FsPath:
+        def do(r: SimRunner) -> Path:
             if self.recorder is not None:
                 self.recorder.close()
             stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.episode import Episode, EpisodeStep
-from app.paths import Path
+from app.paths import TrackedPath
 from app.ui.teleop import TeleopController
 
 
@@ -77,7 +77,7 @@ class Snapshot:
     leg_targets: tuple[float, float]
     noise: bool
     bumps: tuple  # ((id, x, y, yaw, height, length), ...)
-    path: Path
+    path: TrackedPath
     path_version: int
     policy_error: str | None
     policy_source: str | None

@@ -13,14 +13,15 @@ from __future__ import annotations
 import numpy as np
 
 from app.limits import PATH_MAX_GAP, PATH_MAX_LENGTH, PATH_MIN_LENGTH, WORLD_RADIUS
-from app.paths import MAX_PATH_POINTS, Path, PathError
+from app.paths.io import MAX_PATH_POINTS, PathError
+from app.paths.track import TrackedPath
 
 
 class OutsideWorld(PathError):
     """A path that lies (partly) beyond :data:`~app.limits.WORLD_RADIUS`."""
 
 
-def check_world(path: Path) -> None:
+def check_world(path: TrackedPath) -> None:
     """Refuse a path with a waypoint farther than WORLD_RADIUS from the origin."""
     r = np.hypot(path.points[:, 0], path.points[:, 1])
     i = int(np.argmax(r))
@@ -31,7 +32,7 @@ def check_world(path: Path) -> None:
                            f"{WORLD_RADIUS:g} m around it (shift the path towards 0, 0)")
 
 
-def fill_gaps(path: Path, spacing: float = 0.1) -> tuple[Path, list[str]]:
+def fill_gaps(path: TrackedPath, spacing: float = 0.1) -> tuple[TrackedPath, list[str]]:
     """The same polyline with waypoints added where they are more than PATH_MAX_GAP apart
     (every ``spacing`` metres along the segment), and a note saying so."""
     pts = path.points
@@ -49,17 +50,17 @@ def fill_gaps(path: Path, spacing: float = 0.1) -> tuple[Path, list[str]]:
                         f"long to fill in ({len(filled)} points, limit {MAX_PATH_POINTS})")
     note = (f"waypoints up to {gaps.max():.2f} m apart: filled in every {spacing:g} m "
             f"along the same lines")
-    return Path(filled, path.source), [note]
+    return TrackedPath(filled, path.source), [note]
 
 
-def prepare_user_path(path: Path) -> tuple[Path, list[str]]:
+def prepare_user_path(path: TrackedPath) -> tuple[TrackedPath, list[str]]:
     """:func:`fill_gaps` then :func:`check_user_path`: a path a user gave, ready to run."""
     check_world(path)
     filled, notes = fill_gaps(path)
     return check_user_path(filled), notes
 
 
-def check_user_path(path: Path, world: bool = True) -> Path:
+def check_user_path(path: TrackedPath, world: bool = True) -> TrackedPath:
     """Refuse a path outside the world (unless ``world`` is False: the caller reports that
     as a simulation failure), shorter than PATH_MIN_LENGTH, longer than PATH_MAX_LENGTH or
     with waypoints more than PATH_MAX_GAP apart."""

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.geometry import wrap_angle
-from app.paths import MIN_PATH_LENGTH, PathError, _arc_line, curvature, validate_points
+from app.paths.geometry import _arc_line, curvature
+from app.paths.io import MIN_PATH_LENGTH, PathError, validate_points
 
 TWO_PI = 2.0 * math.pi
 _SIGN = {"L": 1.0, "S": 0.0, "R": -1.0}

@@ -1,0 +1,201 @@
+"""A path being followed: :class:`TrackedPath` (arc length, headings, nearest-waypoint
+queries) and both tracking errors (see DESIGN.md section 2):
+
+- :meth:`TrackedPath.paper_errors`: the paper's metric. Nearest *waypoint* to the payload,
+  distance to it, and heading of the segment that starts there. On sparse paths it has a
+  floor (a payload exactly on the path, half-way between waypoints 0.1 m apart, reads
+  0.05 m).
+- :meth:`TrackedPath.geometric_errors`: projection onto the polyline; signed cross-track
+  error (positive when the payload is left of the path, REP 103) and the tangent there.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from app.geometry import wrap_angle
+from app.paths.geometry import _arc_length, _interp_xy
+from app.paths.io import load_path, validate_points
+
+_GLOBAL_CHUNK = 1_000_000  # max query x waypoint pairs evaluated at once
+
+
+class TrackedPath:
+    """A validated path with arc length, headings and fast nearest-waypoint queries.
+
+    Queries take one position ``(2,)`` or a batch ``(B, 2)``; a single query returns Python
+    scalars, a batch returns arrays. ``hint`` (a waypoint index, or one per query) and
+    ``window`` (metres of arc length) restrict the search to waypoints with
+    ``|s - s[hint]| <= window``: it stops the answer jumping between the branches of a
+    self-crossing path and costs O(B * window / spacing) instead of O(B * N).
+    """
+
+    def __init__(self, points, source: str = "path"):
+        self.points = validate_points(points, source)
+        self.source = source
+        seg = np.diff(self.points, axis=0)
+        self._seg = seg
+        # Coordinates as separate contiguous arrays: the windowed searches gather and combine
+        # x and y apart, which is several times cheaper than reducing over an axis of 2.
+        self._px, self._py = self.points[:, 0].copy(), self.points[:, 1].copy()
+        self._sx, self._sy = seg[:, 0].copy(), seg[:, 1].copy()
+        self._seg_len2 = (seg ** 2).sum(axis=1)
+        self.s = _arc_length(self.points)
+        self.length = float(self.s[-1])
+        yaw = np.arctan2(seg[:, 1], seg[:, 0])
+        self.tangent_yaw = np.concatenate([yaw, yaw[-1:]])
+        self.spacing = float(np.median(np.sqrt(self._seg_len2)))
+
+    @classmethod
+    def from_file(cls, file: str | os.PathLike) -> TrackedPath:
+        return cls(load_path(file), os.fspath(file))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    # -- search --------------------------------------------------------------------------------
+
+    def _window(self, hint, window: float, n: int, items: int) -> tuple[np.ndarray, np.ndarray]:
+        """Index ranges [lo, hi) of waypoints (or segments) within ``window`` of the hints."""
+        h = np.broadcast_to(np.clip(np.asarray(hint, dtype=np.int64), 0, len(self) - 1), (n,))
+        centre = self.s[h]
+        lo = np.searchsorted(self.s, centre - window, side="left")
+        hi = np.searchsorted(self.s, centre + window, side="right")
+        if items == len(self) - 1:  # segments: include the ones that straddle the edges
+            lo = np.maximum(lo - 1, 0)
+            hi = np.minimum(hi, items)
+        return lo, np.maximum(hi, lo + 1)
+
+    def _candidates(self, q: np.ndarray, hint, window, items: int):
+        """Yield ``(rows, idx, mask)`` blocks: the candidate indices for each query row.
+
+        Without a hint ``idx`` is ``arange(items)`` for every row (processed in chunks);
+        with one it is a ``(rows, width)`` matrix of indices and ``mask`` marks the valid ones.
+        """
+        n = len(q)
+        if hint is None or window is None:
+            step = max(1, _GLOBAL_CHUNK // items)
+            cols = np.arange(items)[None, :]
+            for r0 in range(0, n, step):
+                yield np.arange(r0, min(n, r0 + step)), cols, None
+            return
+        if window < 0:
+            raise ValueError(f"window must be >= 0, got {window}")
+        lo, hi = self._window(hint, float(window), n, items)
+        width = int((hi - lo).max())
+        idx = lo[:, None] + np.arange(width)[None, :]
+        mask = idx < hi[:, None]
+        yield np.arange(n), np.minimum(idx, items - 1), mask
+
+    @staticmethod
+    def _pick(idx: np.ndarray, d2: np.ndarray, mask) -> tuple[np.ndarray, np.ndarray]:
+        """Column of the minimum per row, and the candidate index it stands for."""
+        if mask is not None:
+            d2 = np.where(mask, d2, np.inf)
+        k = d2.argmin(axis=1)
+        chosen = idx[0, k] if idx.shape[0] == 1 else idx[np.arange(len(k)), k]
+        return k, chosen
+
+    @staticmethod
+    def _as_batch(xy) -> tuple[np.ndarray, bool]:
+        q = np.asarray(xy, dtype=np.float64)
+        single = q.ndim == 1
+        q = np.atleast_2d(q)
+        if q.ndim != 2 or q.shape[1] != 2:
+            raise ValueError(f"xy must have shape (2,) or (B, 2), got {np.shape(xy)}")
+        return q, single
+
+    def _nearest(self, q: np.ndarray, hint, window) -> np.ndarray:
+        out = np.empty(len(q), dtype=np.int64)
+        for rows, idx, mask in self._candidates(q, hint, window, len(self)):
+            dx = self._px[idx] - q[rows, 0, None]
+            dy = self._py[idx] - q[rows, 1, None]
+            out[rows] = self._pick(idx, dx * dx + dy * dy, mask)[1]
+        return out
+
+    def nearest_index(self, xy, hint=None, window: float | None = None):
+        """Index of the nearest waypoint (Euclidean); see the class docstring for hints."""
+        q, single = self._as_batch(xy)
+        idx = self._nearest(q, hint, window)
+        return int(idx[0]) if single else idx
+
+    # -- errors --------------------------------------------------------------------------------
+
+    def paper_errors(self, xy, yaw, hint=None, window: float | None = None):
+        """The paper's errors ``(cte, he, idx)`` for payload position(s) and yaw(s).
+
+        ``idx`` is the nearest waypoint, ``cte`` the distance to it (>= 0) and ``he`` the
+        wrapped difference between the heading of segment idx -> idx+1 (the last segment for
+        the last waypoint) and the payload yaw.
+        """
+        q, single = self._as_batch(xy)
+        idx = self._nearest(q, hint, window)
+        cte = np.hypot(*(q - self.points[idx]).T)
+        he = wrap_angle(self.tangent_yaw[idx] - np.asarray(yaw, dtype=np.float64))
+        if single:
+            return float(cte[0]), float(np.ravel(he)[0]), int(idx[0])
+        return cte, np.broadcast_to(he, cte.shape).copy(), idx
+
+    def geometric_errors(self, xy, yaw, hint=None, window: float | None = None):
+        """Errors against the polyline itself: ``(cte_signed, he, s_proj)``.
+
+        The payload is projected onto the nearest segment; ``cte_signed`` is the distance to
+        the projection, positive when the payload is left of the path; ``he`` is the wrapped
+        difference between that segment's heading and the payload yaw; ``s_proj`` is the arc
+        length of the projection.
+        """
+        q, single = self._as_batch(xy)
+        seg_idx, t, d2 = self._project(q, hint, window)
+        seg = self._seg[seg_idx]
+        rel = q - self.points[seg_idx]
+        cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
+        cte = np.where(cross >= 0, 1.0, -1.0) * np.sqrt(d2)
+        he = wrap_angle(self.tangent_yaw[seg_idx] - np.asarray(yaw, dtype=np.float64))
+        s_proj = self.s[seg_idx] + t * np.sqrt(self._seg_len2[seg_idx])
+        if single:
+            return float(cte[0]), float(np.ravel(he)[0]), float(s_proj[0])
+        return cte, np.broadcast_to(he, cte.shape).copy(), s_proj
+
+    def _project(self, q: np.ndarray, hint, window):
+        """Nearest segment, its parameter t in [0, 1] and the squared distance, per query."""
+        best_j = np.empty(len(q), dtype=np.int64)
+        best_t = np.empty(len(q))
+        best_d2 = np.empty(len(q))
+        for rows, idx, mask in self._candidates(q, hint, window, len(self) - 1):
+            ax, ay = self._sx[idx], self._sy[idx]
+            rx = q[rows, 0, None] - self._px[idx]
+            ry = q[rows, 1, None] - self._py[idx]
+            t = np.clip((rx * ax + ry * ay) / self._seg_len2[idx], 0.0, 1.0)
+            ex, ey = rx - t * ax, ry - t * ay
+            d2 = ex * ex + ey * ey
+            k, best_j[rows] = self._pick(idx, d2, mask)
+            r = np.arange(len(rows))
+            best_t[rows] = t[r, k]
+            best_d2[rows] = d2[r, k]
+        return best_j, best_t, best_d2
+
+    # -- misc ----------------------------------------------------------------------------------
+
+    def distance_to_end(self, xy):
+        """Euclidean distance from position(s) to the last waypoint."""
+        q, single = self._as_batch(xy)
+        d = np.hypot(*(q - self.points[-1]).T)
+        return float(d[0]) if single else d
+
+    def point_at(self, s) -> np.ndarray:
+        """Point(s) at arc length ``s`` (clamped to the path)."""
+        return _interp_xy(self.s, self.points, np.clip(s, 0.0, self.length))
+
+    def pose_at(self, s: float) -> tuple[float, float, float]:
+        """``(x, y, yaw)`` at arc length ``s`` (clamped to the path): the point there and the
+        heading of the path at the first waypoint at or after it (where bumps go across)."""
+        x, y = self.point_at(s)
+        i = min(int(np.searchsorted(self.s, s)), len(self) - 1)
+        return float(x), float(y), float(self.tangent_yaw[i])
+
+    def start_pose(self) -> tuple[float, float, float]:
+        """``(x, y, yaw)`` of the first waypoint, heading along the first segment."""
+        x, y = self.points[0]
+        return float(x), float(y), float(self.tangent_yaw[0])
