@@ -549,3 +549,64 @@ def test_another_source_can_take_over_the_scene(app):
     app.resume_live_scene()
     wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.planar[0][1]) < 0.05,
              what="the live scene to come back")
+
+
+def test_declared_controls_make_check_and_sync_their_widgets(app):
+    """Each slider and checkbox of app/ui/controls.py: its widget has the spec's label and
+    the limit's range; what a browser sends goes through the spec (a value that is not a
+    number is refused and the widget put back); the widget shows the shared value."""
+    from app.limits import LIMITS
+    from app.ui.controls import SLIDERS, TOGGLES
+
+    c1, cid = connect(app, 0)
+    try:
+        panel = app.panels[cid]
+        notes = []
+        panel.notify = lambda title, body, color="red": notes.append(title)
+        for spec in SLIDERS.values():
+            handle = getattr(panel, spec.name)
+            lo, hi, step, _ = LIMITS[spec.limit].shown
+            assert handle.label == spec.label
+            assert (handle.min, handle.max, handle.step) == pytest.approx((lo, hi, step))
+            (callback,) = handle._impl.update_cb
+            shown = spec.shown(panel, app.runner.snapshot)
+            handle.value = hi  # as if the browser sent "not a number"
+            callback(ev(cid, "not a number"))
+            assert notes[-1] == "Not done", spec.name
+            wait_for(lambda h=handle, v=shown: h.value == pytest.approx(v),
+                     what=f"{spec.name} to be put back")
+            callback(ev(cid, hi))  # a good value reaches the simulation and shows
+            wait_for(lambda s=spec, h=handle: h.value == pytest.approx(
+                s.shown(panel, app.runner.snapshot)), what=f"{spec.name} to follow")
+        assert app.runner.snapshot.speed == 4.0 and app.runner.snapshot.ground_friction == 2.0
+        assert app.actions.bump_height == pytest.approx(0.05)
+        (toggle,) = panel.noise._impl.update_cb
+        toggle(ev(cid, True))
+        assert app.runner.snapshot.noise and TOGGLES["noise"].shown(panel, app.runner.snapshot)
+        # A watcher's widget sends nothing: the one access check refuses it.
+        c2, other = connect(app, 1)
+        try:
+            (callback,) = app.panels[other].ground_mu._impl.update_cb
+            callback(ev(other, 0.3))
+            assert app.runner.snapshot.ground_friction == 2.0
+        finally:
+            c2.stop()
+    finally:
+        c1.stop()
+
+
+def test_every_action_that_changes_something_checks_the_control_lock():
+    import inspect
+
+    from app.ui.actions import Actions
+
+    lock = ControlLock()
+    lock.connect(1)
+    actions = Actions(SimpleNamespace(), lock, PathDrawer())
+    free = {"take_control", "drop_drafts", "client_left", "release", "push_move", "push_end",
+            "list_paths"}  # no lock needed (or is_owner inside: a drag may outlive control)
+    for name, fn in inspect.getmembers(Actions, inspect.isfunction):
+        if name.startswith("_") or name in free:
+            continue
+        with pytest.raises(NotInControl):
+            fn(actions, 2, *([None] * (len(inspect.signature(fn).parameters) - 2)))

@@ -1,17 +1,19 @@
 """Every action a browser client can take, checked on the server.
 
-Each method takes the acting client's id first, checks the control lock, validates and
-clamps its input, and queues the change on the physics thread. Refusals raise
+Each method takes the acting client's id first; the ones that change anything are
+:func:`in_control` (the one access check: the client must hold the control lock). They
+validate and clamp their input and queue the change on the physics thread. Refusals raise
 :class:`~app.ui.clients.NotInControl` or :class:`UserError` (a ValueError with a one-line
 message for a notification); nothing changes then. Panels call these; so do the tests.
 """
 
 from __future__ import annotations
 
+import functools
 import re
+from collections.abc import Callable
 from pathlib import Path
-
-import numpy as np
+from typing import TypeVar
 
 from app.limits import LIMITS, UPLOAD_MAX_BYTES, LimitError, choose
 from app.paths import PathError, TrackedPath, parse_path_text, sanitize_path_name
@@ -26,6 +28,7 @@ RESULT_TIMEOUT = 5.0
 LISTED_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}\.csv$")  # what paths/ lists
 PAYLOADS = ("S1", "S2", "custom")
 ROBOTS = ("ego", "follower", "both")
+T = TypeVar("T")
 
 
 class UserError(ValueError):
@@ -52,6 +55,18 @@ def _prepared(path: TrackedPath) -> tuple[TrackedPath, list[str]]:
         return prepare_user_path(path)
     except PathError as exc:
         raise UserError(str(exc)) from None
+
+
+def in_control(method: Callable[..., T]) -> Callable[..., T]:
+    """The access check of an action: the acting client (the first argument) must hold the
+    control lock, else :class:`~app.ui.clients.NotInControl` and nothing happens."""
+
+    @functools.wraps(method)
+    def checked(self: Actions, cid: int, *args, **kwargs) -> T:
+        self.lock.check(cid)
+        return method(self, cid, *args, **kwargs)
+
+    return checked
 
 
 class Actions:
@@ -90,35 +105,35 @@ class Actions:
         self.lock.disconnect(cid)
 
     # ------------------------------------------------------------------ run
+    @in_control
     def set_mode(self, cid: int, mode: str) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.set_mode(str(mode)))
 
+    @in_control
     def play(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.play())
 
+    @in_control
     def pause(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.pause())
 
+    @in_control
     def step(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.step_once())
 
+    @in_control
     def reset(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.reset())
 
+    @in_control
     def set_speed(self, cid: int, speed) -> float:
-        self.lock.check(cid)
         v = _num(speed, "speed")
         self._wait(self.runner.set_speed(v))
         return v
 
     # ------------------------------------------------------------------ manual drive
+    @in_control
     def drive(self, cid: int, forward, turn, hold: bool = False) -> None:
-        self.lock.check(cid)
         f, t = _num(forward, "stick"), _num(turn, "stick")
         self.runner.teleop_drive(f, t, hold)  # no wait: key repeats must stay cheap
 
@@ -126,20 +141,20 @@ class Actions:
         if self.lock.is_owner(cid):
             self.runner.teleop_release()
 
+    @in_control
     def stop(self, cid: int) -> None:
         """The big STOP works for the client in control; anyone else is told to take it."""
-        self.lock.check(cid)
         self._wait(self.runner.teleop_stop())
 
+    @in_control
     def set_teleop_limits(self, cid: int, max_v=None, max_w=None) -> tuple:
-        self.lock.check(cid)
         v = None if max_v is None else _num(max_v, "max_v")
         w = None if max_w is None else _num(max_w, "max_w")
         self._wait(self.runner.teleop_limits(v, w))
         return v, w
 
+    @in_control
     def set_follower(self, cid: int, mode: str | None = None, relative=None) -> None:
-        self.lock.check(cid)
         rel = None
         if mode is not None:
             mode = _choose(mode, ("formation", "relative"), "follower")
@@ -151,8 +166,8 @@ class Actions:
         self._wait(self.runner.teleop_follower(mode, rel))
 
     # ------------------------------------------------------------------ mouse spring
+    @in_control
     def push_start(self, cid: int, body: str, point) -> None:
-        self.lock.check(cid)
         body = _choose(body, ("payload", "ego", "follower"), "push")
         self.runner.push_start(body, [_num(v, "coordinate") for v in list(point)[:3]])
 
@@ -178,8 +193,8 @@ class Actions:
         except OSError:
             return []
 
+    @in_control
     def load_path(self, cid: int, name: str) -> TrackedPath:
-        self.lock.check(cid)
         name = _choose(name, self.list_paths(), f"path file in {self.paths_dir.name}/")
         try:
             path = TrackedPath(TrackedPath.from_file(self.paths_dir / name).points, name)
@@ -189,10 +204,10 @@ class Actions:
         self._wait(self.runner.set_path(path))
         return path
 
+    @in_control
     def upload_path(self, cid: int, filename: str, content: bytes) -> TrackedPath:
         """A CSV the browser uploaded (its size was bounded while it streamed in, see
         :mod:`app.ui.inbound`); its name is reduced to a harmless one."""
-        self.lock.check(cid)
         name = safe_filename(filename)
         if not isinstance(content, bytes | bytearray):
             raise UserError(f"{name}: not a file")
@@ -211,12 +226,12 @@ class Actions:
         self._wait(self.runner.set_path(path))
         return path
 
+    @in_control
     def place_at_start(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.place_at_start())
 
+    @in_control
     def save_path(self, cid: int, name: str) -> Path:
-        self.lock.check(cid)
         try:
             stem = sanitize_path_name(str(name))
         except PathError as exc:
@@ -234,13 +249,13 @@ class Actions:
         return target
 
     # -- drawing
+    @in_control
     def draw_start(self, cid: int) -> None:
-        self.lock.check(cid)
         self.place_bump_armed = None
         self.drawer.start(cid)
 
+    @in_control
     def draw_click(self, cid: int, origin, direction) -> tuple[float, float]:
-        self.lock.check(cid)
         if not self.drawer.active or self.drawer.owner != cid:
             raise UserError("drawing: press Draw first")
         try:
@@ -248,22 +263,22 @@ class Actions:
         except PathError as exc:
             raise UserError(str(exc)) from None
 
+    @in_control
     def draw_undo(self, cid: int) -> None:
-        self.lock.check(cid)
         self.drawer.undo()
 
+    @in_control
     def draw_clear(self, cid: int) -> None:
-        self.lock.check(cid)
         self.drawer.clear()
 
+    @in_control
     def draw_cancel(self, cid: int) -> None:
-        self.lock.check(cid)
         self.drawer.cancel()
 
+    @in_control
     def draw_finish(self, cid: int, spacing_label: str = "dense (0.005 m)") -> TrackedPath:
         """Smooth the drawing into the path (what the smoother did is in
         ``drawer.notes``); a path that breaks the bounds is refused, the drawing kept."""
-        self.lock.check(cid)
         if not self.drawer.active:
             raise UserError("drawing: press Draw first")
         spacing = SPACINGS.get(spacing_label) if isinstance(spacing_label, str) else None
@@ -277,26 +292,26 @@ class Actions:
         return path
 
     # ------------------------------------------------------------------ disturbances
+    @in_control
     def set_bump_height(self, cid: int, height_cm) -> float:
-        self.lock.check(cid)
         try:
             self.bump_height = LIMITS["bump_height"].clamp_shown(height_cm)
         except LimitError as exc:
             raise UserError(str(exc)) from None
         return self.bump_height
 
+    @in_control
     def bump_ahead(self, cid: int, distance: float = 1.5) -> int:
-        self.lock.check(cid)
         return self._wait(self.runner.add_bump_ahead(distance, self.bump_height))
 
+    @in_control
     def arm_bump_click(self, cid: int) -> None:
-        self.lock.check(cid)
         if self.drawer.active:
             raise UserError("finish or cancel the drawing first")
         self.place_bump_armed = cid
 
+    @in_control
     def bump_click(self, cid: int, origin, direction) -> int:
-        self.lock.check(cid)
         from app.ui.drawing import ground_point
 
         if self.place_bump_armed != cid:
@@ -307,32 +322,32 @@ class Actions:
         self.place_bump_armed = None
         return self._wait(self.runner.add_bump(p[0], p[1], None, self.bump_height))
 
+    @in_control
     def remove_bump(self, cid: int, bump_id) -> None:
-        self.lock.check(cid)
         try:
             i = int(bump_id)
         except (TypeError, ValueError):
             raise UserError(f"no bump {bump_id!r}") from None
         self._wait(self.runner.remove_bump(i))
 
+    @in_control
     def clear_bumps(self, cid: int) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.clear_bumps())
 
+    @in_control
     def set_ground_friction(self, cid: int, mu) -> float:
-        self.lock.check(cid)
         v = _num(mu, "ground_friction")
         self._wait(self.runner.set_ground_friction(v))
         return v
 
+    @in_control
     def set_payload_friction(self, cid: int, mu) -> float:
-        self.lock.check(cid)
         v = _num(mu, "payload_friction")
         self._wait(self.runner.set_payload_friction(v))
         return v
 
+    @in_control
     def set_payload(self, cid: int, name: str, size=None, mass=None) -> None:
-        self.lock.check(cid)
         name = _choose(name, PAYLOADS, "payload")
         if name in ("S1", "S2"):
             self._wait(self.runner.set_payload(name))
@@ -345,14 +360,14 @@ class Actions:
         m = _num(mass, "payload_mass")
         self._wait(self.runner.set_payload(None, size=sz, mass=m))
 
+    @in_control
     def set_leg_height(self, cid: int, height, robot: str = "both") -> None:
-        self.lock.check(cid)
         robot = _choose(robot, ROBOTS, "robot")
         h = height if height in ("max", "mid") else _num(height, "leg_height")
         self._wait(self.runner.set_leg_height(h, robot))
 
+    @in_control
     def set_noise(self, cid: int, on: bool) -> None:
-        self.lock.check(cid)
         self._wait(self.runner.set_noise(bool(on)))
 
 
@@ -367,4 +382,4 @@ def bump_id_from_label(label: str) -> int:
         raise UserError(f"no bump {label!r}") from None
 
 
-__all__ = ["Actions", "UserError", "bumps_for_dropdown", "bump_id_from_label", "np"]
+__all__ = ["Actions", "UserError", "bumps_for_dropdown", "bump_id_from_label", "in_control"]

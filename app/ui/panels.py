@@ -2,66 +2,42 @@
 
 Every callback goes through :class:`~app.ui.actions.Actions`, which checks on the server
 that the client holds the control lock: a client without it sees its controls disabled,
-and anything it sends anyway is refused and its widget put back. Button and dropdown values
-are checked against the panel's own choices (the browser can send any value), slider
-ranges come from the one table of user limits (:mod:`app.limits`), and every piece of text
-that did not come from this code is escaped before it reaches Markdown
-(:func:`app.ui.text.md`). Widgets follow the shared state through :meth:`ClientPanel.sync`
-(called by the UI thread), which writes a value only when the simulation's value changed,
-so it never fights a user mid-drag.
+and anything it sends anyway is refused and its widget put back. The sliders, checkboxes
+and button groups are declared in :mod:`app.ui.controls` (label, range from the one table
+of user limits, action, shown value) and made, checked and synced from those specs
+(:mod:`app.ui.panel_widgets`); dropdown values are checked against the panel's own choices
+(the browser can send any value), and every piece of text that did not come from this code
+is escaped before it reaches Markdown (:func:`app.ui.text.md`). :meth:`ClientPanel.sync`
+(the UI thread) writes a value only when the simulation's value changed.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import viser
 
-from app.limits import LIMITS, LimitError, choose
+from app.limits import LIMITS, choose
 from app.ui import readouts
 from app.ui.access import DRIVER
 from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
 from app.ui.clients import NotInControl
+from app.ui.controls import KEYS, MODE_HINTS, SLIDERS
 from app.ui.drawing import SPACINGS
+from app.ui.panel_widgets import PanelWidgets
 from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
 from app.ui.text import md, plain
 
 PLOT_PERIOD = 0.2  # s between plot updates
 TEXT_PERIOD = 0.2  # s between text updates
-NOTIFY_GAP = 2.0  # s between two "take control" reminders
-
-# Keyboard: hold to drive (auto-repeat refreshes the 0.5 s timeout).
-KEYS: dict[str, tuple[float, float, str]] = {
-    "W": (1.0, 0.0, "forward"), "arrowup": (1.0, 0.0, "forward"),
-    "S": (-1.0, 0.0, "backward"), "arrowdown": (-1.0, 0.0, "backward"),
-    "A": (0.0, 1.0, "turn left"), "arrowleft": (0.0, 1.0, "turn left"),
-    "D": (0.0, -1.0, "turn right"), "arrowright": (0.0, -1.0, "turn right"),
-    "Q": (1.0, 0.6, "forward left"), "E": (1.0, -0.6, "forward right"),
-}
-PAD = {"↖": (1.0, 0.6), "▲": (1.0, 0.0), "↗": (1.0, -0.6),
-       "◀": (0.0, 1.0), "▼": (-1.0, 0.0), "▶": (0.0, -1.0)}
-RUN_BUTTONS = ("Play", "Pause", "Step", "Reset")
 FOLLOWER_LABELS = {"formation": "keep formation", "relative": "own relative twist"}
 HANDLE_RANGE = 0.4  # m of drag for a full stick
-SCALES = {"25%": 0.25, "50%": 0.5, "100%": 1.0}
-DRAW_BUTTONS = ("Finish", "Undo", "Clear", "Cancel")
-BUMP_BUTTONS = ("On path ahead", "At next click")
-REMOVE_BUTTONS = ("Remove", "Clear all")
-LEG_BUTTONS = ("max 0.27", "mid 0.14")
 
 
-def _slider(gui, label: str, key: str, **kw):
-    """A slider over the user range of ``LIMITS[key]`` (in its display units)."""
-    lo, hi, step, default = LIMITS[key].shown
-    return gui.add_slider(label, lo, hi, step, kw.pop("initial", default), **kw)
-
-
-class ClientPanel:
+class ClientPanel(PanelWidgets):
     """The controls and read-outs of one client."""
 
     def __init__(self, client: viser.ClientHandle, actions: Actions, app: Any = None,
@@ -81,7 +57,6 @@ class ClientPanel:
         self._follow_prev: np.ndarray | None = None
         self._owner_state: bool | None = None
         self._policy_error: object = object()
-        self._click_registered = False
         self._closed = False
         self._sync_lock = threading.RLock()
         gui = client.gui
@@ -91,59 +66,12 @@ class ClientPanel:
         self._build_metrics(gui)
         self._build_keys(gui)
 
-    # ------------------------------------------------------------------ helpers
-    def _ctl(self, handle):
-        self._controls.append(handle)
-        return handle
-
-    def notify(self, title: str, body: str, color: str = "red") -> None:
-        """A notification (plain text in the browser: one line, bounded)."""
-        if self._closed:
-            return
-        try:
-            with warnings.catch_warnings():  # the client may be leaving right now
-                warnings.simplefilter("ignore", UserWarning)
-                self.client.add_notification(plain(title, 60), plain(body, 300), color=color,
-                                             auto_close_seconds=5.0)
-        except Exception:  # the client may be gone
-            pass
-
+    # ------------------------------------------------------------------ hand-over
     def inherit(self, text: str) -> None:
         """This client just got control: say what state it takes over."""
         self._inherited = text
         self._written.pop("lock_md", None)
         self.notify("You have control", f"You took over: {text}", color="green")
-
-    def _guard(self, fn: Callable[..., Any], keys: tuple[str, ...] = ()) -> Callable:
-        """Wrap a callback: ignore server-side writes, refuse non-owners, report errors;
-        on a refusal the widgets named in ``keys`` are put back to the shared state."""
-
-        def wrapped(event) -> None:
-            cid = getattr(event, "client_id", None)
-            if cid is None:  # our own sync wrote the value
-                return
-            try:
-                fn(cid, event)
-            except NotInControl as exc:
-                now = time.monotonic()
-                if now - self._last_notify > NOTIFY_GAP:
-                    self._last_notify = now
-                    self.notify("Watching only", str(exc), color="yellow")
-                self._revert(keys)
-            except (UserError, LimitError, ValueError) as exc:
-                self.notify("Not done", str(exc))
-                self._revert(keys)
-            except Exception as exc:  # never let a callback take the app down
-                self.notify("Error", f"{type(exc).__name__}: {exc}")
-                self._revert(keys)
-
-        return wrapped
-
-    def _revert(self, keys) -> None:
-        for k in keys:
-            self._written.pop(k, None)
-        if keys and self.app is not None:
-            self.sync(self.actions.runner.snapshot, force=True)
 
     # ------------------------------------------------------------------ build
     def _build(self, gui) -> None:
@@ -157,131 +85,95 @@ class ClientPanel:
                                                  hint="Zero every command (Space)"))
         self.stop_btn.on_click(self._guard(lambda cid, e: a.stop(cid)))
         tabs = gui.add_tab_group()
-
-        with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
-            self.run_group = self._ctl(gui.add_button_group("Run", RUN_BUTTONS))
-            self.run_group.on_click(self._guard(self._on_run))
-            self.speed = self._ctl(_slider(
-                gui, "Speed (x real time)", "speed",
-                marks=((0.25, "¼"), (1.0, "1"), (2.0, "2"), (4.0, "4"))))
-            self.speed.on_update(self._guard(
-                lambda cid, e: a.set_speed(cid, e.target.value), ("speed",)))
-            gui.add_markdown("**Controller**")
-            self.mode_btns: dict[str, viser.GuiButtonHandle] = {}
-            for mode in MODES:
-                hint = {"external": f"External controller over ROS: {EXTERNAL_REASON}",
-                        "policy": "The trained PPO policy",
-                        "baseline": "Pure pursuit for each robot + spacing control",
-                        "manual": "Drive the ego with the keyboard, the pad or the handle",
-                        "idle": "Zero commands"}[mode]
-                label = MODE_LABELS[mode] + (f" ({EXTERNAL_REASON})" if mode == "external"
-                                             else "")
-                b = gui.add_button(label, hint=hint, disabled=(mode == "external"))
-                b.on_click(self._guard(lambda cid, e, m=mode: a.set_mode(cid, m)))
-                self.mode_btns[mode] = b
-                if mode not in ("external", "policy"):  # those two: see sync()
-                    self._controls.append(b)
-            self.policy_md = gui.add_markdown("")
-            self.follow = gui.add_checkbox("Camera follows the payload", False)
-            self.follow.on_update(self._on_follow)
-            self.top_view = gui.add_button("Top view", icon=viser.Icon.CAMERA)
-            self.top_view.on_click(lambda e: self.view_top())
-
-        with tabs.add_tab("Drive", viser.Icon.STEERING_WHEEL):
-            gui.add_markdown(
-                "Hold **W A S D** / arrow keys (**Q E**: forward-left/right, **Space**: STOP), "
-                "or drag the orange ball above the ego robot; release to stop. Each pad press "
-                "drives for 0.5 s. Switches to Manual mode.")
-            self.pad1 = self._ctl(gui.add_button_group("Pad", ("↖", "▲", "↗")))
-            self.pad2 = self._ctl(gui.add_button_group(" ", ("◀", "▼", "▶")))
-            for pad in (self.pad1, self.pad2):
-                pad.on_click(self._guard(self._on_pad))
-            self.max_v = self._ctl(_slider(gui, "Max speed (m/s)", "max_v"))
-            self.max_w = self._ctl(_slider(gui, "Max turn (rad/s)", "max_w"))
-            self.max_v.on_update(self._guard(
-                lambda cid, e: a.set_teleop_limits(cid, max_v=e.target.value), ("max_v",)))
-            self.max_w.on_update(self._guard(
-                lambda cid, e: a.set_teleop_limits(cid, max_w=e.target.value), ("max_w",)))
-            self.scale = self._ctl(gui.add_button_group("Speed steps", tuple(SCALES)))
-            self.scale.on_click(self._guard(self._on_scale))
-            self.follower_mode = self._ctl(gui.add_dropdown(
-                "Follower", tuple(FOLLOWER_LABELS.values()),
-                initial_value=FOLLOWER_LABELS["formation"]))
-            self.follower_mode.on_update(self._guard(self._on_follower_mode, ("follower_mode",)))
-            self.rel = [
-                self._ctl(_slider(gui, "Follower v_fx (m/s)", "v_fx")),
-                self._ctl(_slider(gui, "Follower v_fy (m/s)", "v_fy")),
-                self._ctl(_slider(gui, "Follower w_f (rad/s)", "w_f")),
-            ]
-            for s in self.rel:
-                s.on_update(self._guard(self._on_relative, ("rel0", "rel1", "rel2")))
-            self.cmd_md = gui.add_markdown("")
-
-        with tabs.add_tab("Path", viser.Icon.ROUTE):
-            self.path_md = gui.add_markdown("")
-            names = a.list_paths() or ["(none)"]
-            self.path_dd = self._ctl(gui.add_dropdown("Path file", names))
-            self.load_btn = self._ctl(gui.add_button("Load path"))
-            self.load_btn.on_click(self._guard(
-                lambda cid, e: a.load_path(cid, self.path_dd.value)))
-            self.upload = self._ctl(gui.add_upload_button("Upload CSV (x,y)", mime_type=".csv"))
-            self.upload.on_upload(self._guard(self._on_upload))
-            self.place_btn = self._ctl(gui.add_button("Place robots at path start"))
-            self.place_btn.on_click(self._guard(lambda cid, e: a.place_at_start(cid)))
-            gui.add_markdown("**Draw** (click the ground to add corners)")
-            self.draw_btn = self._ctl(gui.add_button("Draw", icon=viser.Icon.PENCIL))
-            self.draw_btn.on_click(self._guard(lambda cid, e: self._draw_start(cid)))
-            self.draw_group = self._ctl(gui.add_button_group("Drawing", DRAW_BUTTONS))
-            self.draw_group.on_click(self._guard(self._on_draw))
-            self.spacing = self._ctl(gui.add_dropdown("Waypoints", tuple(SPACINGS)))
-            self.draw_md = gui.add_markdown("")
-            self.save_name = self._ctl(gui.add_text("Save as", "my_path"))
-            self.save_btn = self._ctl(gui.add_button("Save current path to paths/"))
-            self.save_btn.on_click(self._guard(self._on_save))
-
-        with tabs.add_tab("Disturb", viser.Icon.BOLT):
-            self.bump_h = self._ctl(_slider(gui, "Bump height (cm)", "bump_height"))
-            self.bump_h.on_update(self._guard(
-                lambda cid, e: a.set_bump_height(cid, e.target.value), ("bump_h",)))
-            self.bump_group = self._ctl(gui.add_button_group("Add bump", BUMP_BUTTONS))
-            self.bump_group.on_click(self._guard(self._on_bump))
-            self.bump_dd = self._ctl(gui.add_dropdown("Bumps", ("(none)",)))
-            self.bump_rm = self._ctl(gui.add_button_group("Remove", REMOVE_BUTTONS))
-            self.bump_rm.on_click(self._guard(self._on_bump_remove))
-            self.ground_mu = self._ctl(_slider(gui, "Ground friction", "ground_friction"))
-            self.ground_mu.on_update(self._guard(
-                lambda cid, e: a.set_ground_friction(cid, e.target.value), ("ground_mu",)))
-            self.payload_mu = self._ctl(_slider(gui, "Payload friction", "payload_friction"))
-            self.payload_mu.on_update(self._guard(
-                lambda cid, e: a.set_payload_friction(cid, e.target.value), ("payload_mu",)))
-            self.payload_dd = self._ctl(gui.add_dropdown("Payload", ("S1", "S2", "custom")))
-            dims = [LIMITS[k] for k in ("payload_length", "payload_width", "payload_height")]
-            self.payload_size = self._ctl(gui.add_vector3(
-                "Size (m)", tuple(d.default for d in dims), min=tuple(d.lo for d in dims),
-                max=tuple(d.hi for d in dims), step=0.01))
-            m = LIMITS["payload_mass"]
-            self.payload_mass = self._ctl(gui.add_number("Mass (kg)", m.default, min=m.lo,
-                                                         max=m.hi, step=m.step))
-            self.payload_btn = self._ctl(gui.add_button("Apply payload"))
-            self.payload_btn.on_click(self._guard(self._on_payload, ("payload",)))
-            self.leg_both = self._ctl(gui.add_button_group("Leg height, both", LEG_BUTTONS))
-            self.leg_both.on_click(self._guard(self._on_leg_both))
-            self.leg_ego = self._ctl(_slider(gui, "Ego leg (m)", "leg_height"))
-            self.leg_fol = self._ctl(_slider(gui, "Follower leg (m)", "leg_height"))
-            self.leg_ego.on_update(self._guard(
-                lambda cid, e: a.set_leg_height(cid, e.target.value, "ego"), ("leg_ego",)))
-            self.leg_fol.on_update(self._guard(
-                lambda cid, e: a.set_leg_height(cid, e.target.value, "follower"),
-                ("leg_fol",)))
-            self.noise = self._ctl(gui.add_checkbox("Observation + action noise (σ 0.05)",
-                                                    False))
-            self.noise.on_update(self._guard(
-                lambda cid, e: a.set_noise(cid, e.target.value), ("noise",)))
-            gui.add_markdown("Drag the payload with the mouse to push it (a spring).")
-
+        for title, icon, build in (("Run", viser.Icon.PLAYER_PLAY, self._build_run),
+                                   ("Drive", viser.Icon.STEERING_WHEEL, self._build_drive),
+                                   ("Path", viser.Icon.ROUTE, self._build_path),
+                                   ("Disturb", viser.Icon.BOLT, self._build_disturb)):
+            with tabs.add_tab(title, icon):
+                build(gui)
         if self.app is not None and getattr(self.app, "sessions_dir", None) is not None:
             with tabs.add_tab("Sessions", viser.Icon.PLAYER_TRACK_NEXT):
                 self._build_sessions(gui)
+
+    def _build_run(self, gui) -> None:
+        self._choice(gui, "run_group")
+        self._slider(gui, "speed")
+        gui.add_markdown("**Controller**")
+        self.mode_btns: dict[str, viser.GuiButtonHandle] = {}
+        for mode in MODES:
+            external = mode == "external"
+            hint = (f"External controller over ROS: {EXTERNAL_REASON}" if external
+                    else MODE_HINTS[mode])
+            label = MODE_LABELS[mode] + (f" ({EXTERNAL_REASON})" if external else "")
+            b = gui.add_button(label, hint=hint, disabled=external)
+            b.on_click(self._guard(lambda cid, e, m=mode: self.actions.set_mode(cid, m)))
+            self.mode_btns[mode] = b
+            if mode not in ("external", "policy"):  # those two: see sync()
+                self._controls.append(b)
+        self.policy_md = gui.add_markdown("")
+        self.follow = gui.add_checkbox("Camera follows the payload", False)
+        self.follow.on_update(self._on_follow)
+        self.top_view = gui.add_button("Top view", icon=viser.Icon.CAMERA)
+        self.top_view.on_click(lambda e: self.view_top())
+
+    def _build_drive(self, gui) -> None:
+        gui.add_markdown(
+            "Hold **W A S D** / arrow keys (**Q E**: forward-left/right, **Space**: STOP), "
+            "or drag the orange ball above the ego robot; release to stop. Each pad press "
+            "drives for 0.5 s. Switches to Manual mode.")
+        self._choice(gui, "pad")
+        self._slider(gui, "max_v")
+        self._slider(gui, "max_w")
+        self._choice(gui, "scale")
+        self.follower_mode = self._ctl(gui.add_dropdown(
+            "Follower", tuple(FOLLOWER_LABELS.values()),
+            initial_value=FOLLOWER_LABELS["formation"]))
+        self.follower_mode.on_update(self._guard(self._on_follower_mode, ("follower_mode",)))
+        self.rel = [self._slider(gui, name) for name in ("rel0", "rel1", "rel2")]
+        self.cmd_md = gui.add_markdown("")
+
+    def _build_path(self, gui) -> None:
+        a = self.actions
+        self.path_md = gui.add_markdown("")
+        self.path_dd = self._ctl(gui.add_dropdown("Path file", a.list_paths() or ["(none)"]))
+        self.load_btn = self._ctl(gui.add_button("Load path"))
+        self.load_btn.on_click(self._guard(lambda cid, e: a.load_path(cid, self.path_dd.value)))
+        self.upload = self._ctl(gui.add_upload_button("Upload CSV (x,y)", mime_type=".csv"))
+        self.upload.on_upload(self._guard(self._on_upload))
+        self.place_btn = self._ctl(gui.add_button("Place robots at path start"))
+        self.place_btn.on_click(self._guard(lambda cid, e: a.place_at_start(cid)))
+        gui.add_markdown("**Draw** (click the ground to add corners)")
+        self.draw_btn = self._ctl(gui.add_button("Draw", icon=viser.Icon.PENCIL))
+        self.draw_btn.on_click(self._guard(lambda cid, e: self._draw_start(cid)))
+        self._choice(gui, "draw_group")
+        self.spacing = self._ctl(gui.add_dropdown("Waypoints", tuple(SPACINGS)))
+        self.draw_md = gui.add_markdown("")
+        self.save_name = self._ctl(gui.add_text("Save as", "my_path"))
+        self.save_btn = self._ctl(gui.add_button("Save current path to paths/"))
+        self.save_btn.on_click(self._guard(self._on_save))
+
+    def _build_disturb(self, gui) -> None:
+        self._slider(gui, "bump_h")
+        self._choice(gui, "bump_group")
+        self.bump_dd = self._ctl(gui.add_dropdown("Bumps", ("(none)",)))
+        self._choice(gui, "bump_rm")
+        self._slider(gui, "ground_mu")
+        self._slider(gui, "payload_mu")
+        self.payload_dd = self._ctl(gui.add_dropdown("Payload", ("S1", "S2", "custom")))
+        dims = [LIMITS[k] for k in ("payload_length", "payload_width", "payload_height")]
+        self.payload_size = self._ctl(gui.add_vector3(
+            "Size (m)", tuple(d.default for d in dims), min=tuple(d.lo for d in dims),
+            max=tuple(d.hi for d in dims), step=0.01))
+        m = LIMITS["payload_mass"]
+        self.payload_mass = self._ctl(gui.add_number("Mass (kg)", m.default, min=m.lo,
+                                                     max=m.hi, step=m.step))
+        self.payload_btn = self._ctl(gui.add_button("Apply payload"))
+        self.payload_btn.on_click(self._guard(self._on_payload, ("payload",)))
+        self._choice(gui, "leg_both")
+        self._slider(gui, "leg_ego")
+        self._slider(gui, "leg_fol")
+        self._toggle(gui, "noise")
+        gui.add_markdown("Drag the payload with the mouse to push it (a spring).")
 
     def _build_sessions(self, gui) -> None:
         """Recording, replay with a timeline, downloads (MCAP, ROS bag, CSV)."""
@@ -359,26 +251,13 @@ class ClientPanel:
             self.actions.play(cid)
         self.actions.drive(cid, forward, turn, hold)
 
-    def _on_run(self, cid: int, event) -> None:
-        a = self.actions
-        v = choose(event.target.value, RUN_BUTTONS, "run")
-        {"Play": a.play, "Pause": a.pause, "Step": a.step, "Reset": a.reset}[v](cid)
-
-    def _on_pad(self, cid: int, event) -> None:
-        f, t = PAD[choose(event.target.value, PAD, "pad")]
-        self._drive(cid, f, t)
-
-    def _on_scale(self, cid: int, event) -> None:
-        k = SCALES[choose(event.target.value, SCALES, "speed steps")]
-        self.actions.set_teleop_limits(cid, 0.5 * k, 1.0 * k)
-
     def _on_follower_mode(self, cid: int, event) -> None:
         label = choose(event.target.value, FOLLOWER_LABELS.values(), "follower")
         mode = {v: k for k, v in FOLLOWER_LABELS.items()}[label]
         self.actions.set_follower(cid, mode=mode)
 
     def _on_relative(self, cid: int, event) -> None:
-        self.actions.set_follower(cid, relative=[s.value for s in self.rel])
+        SLIDERS["rel0"].send(self, cid, None)
 
     def _on_upload(self, cid: int, event) -> None:
         f = event.target.value
@@ -396,51 +275,33 @@ class ClientPanel:
             self.app.enable_clicks(self.cid, True)
         self.view_top()
 
-    def _on_draw(self, cid: int, event) -> None:
+    def _draw_finish(self, cid: int) -> None:
         a = self.actions
-        v = choose(event.target.value, DRAW_BUTTONS, "drawing")
-        if v == "Finish":
-            path = a.draw_finish(cid, self.spacing.value)
-            notes = a.drawer.notes
-            self.notify("Path ready" if not notes else "Path ready (turns kept)",
-                        f"{len(path)} waypoints, {path.length:.2f} m: press Play"
-                        + (f". {'; '.join(notes)}" if notes else ""),
-                        color="green" if not notes else "yellow")
-        elif v == "Undo":
-            a.draw_undo(cid)
-        elif v == "Clear":
-            a.draw_clear(cid)
-        elif v == "Cancel":
-            a.draw_cancel(cid)
+        path = a.draw_finish(cid, self.spacing.value)
+        notes = a.drawer.notes
+        self.notify("Path ready" if not notes else "Path ready (turns kept)",
+                    f"{len(path)} waypoints, {path.length:.2f} m: press Play"
+                    + (f". {'; '.join(notes)}" if notes else ""),
+                    color="green" if not notes else "yellow")
 
     def _on_save(self, cid: int, event) -> None:
         target = self.actions.save_path(cid, self.save_name.value)
         self.notify("Saved", str(target), color="green")
 
-    def _on_bump(self, cid: int, event) -> None:
-        if choose(event.target.value, BUMP_BUTTONS, "add bump") == "On path ahead":
-            self.actions.bump_ahead(cid)
-        else:
-            self.actions.arm_bump_click(cid)
-            if self.app is not None:
-                self.app.enable_clicks(self.cid, True)
-            self.notify("Click the ground", "the bump goes where you click", color="blue")
+    def _arm_bump(self, cid: int) -> None:
+        self.actions.arm_bump_click(cid)
+        if self.app is not None:
+            self.app.enable_clicks(self.cid, True)
+        self.notify("Click the ground", "the bump goes where you click", color="blue")
 
-    def _on_bump_remove(self, cid: int, event) -> None:
-        if choose(event.target.value, REMOVE_BUTTONS, "remove") == "Clear all":
-            self.actions.clear_bumps(cid)
-        else:
-            label = choose(self.bump_dd.value, bumps_for_dropdown(
-                self.actions.runner.snapshot.bumps), "bump")
-            self.actions.remove_bump(cid, bump_id_from_label(label))
+    def _remove_selected_bump(self, cid: int) -> None:
+        label = choose(self.bump_dd.value, bumps_for_dropdown(
+            self.actions.runner.snapshot.bumps), "bump")
+        self.actions.remove_bump(cid, bump_id_from_label(label))
 
     def _on_payload(self, cid: int, event) -> None:
         self.actions.set_payload(cid, self.payload_dd.value, self.payload_size.value,
                                  self.payload_mass.value)
-
-    def _on_leg_both(self, cid: int, event) -> None:
-        v = choose(event.target.value, LEG_BUTTONS, "leg height")
-        self.actions.set_leg_height(cid, "max" if v.startswith("max") else "mid", "both")
 
     def _on_follow(self, event) -> None:
         self._follow = bool(self.follow.value)
@@ -491,12 +352,6 @@ class ClientPanel:
         self._follow_prev = p.copy()
 
     # ------------------------------------------------------------------ sync
-    def _set(self, key: str, handle, value) -> None:
-        if self._written.get(key, object()) == value:
-            return
-        self._written[key] = value
-        handle.value = value
-
     def set_owner(self, is_owner: bool, owner: int | None) -> None:
         if self._owner_state != is_owner:
             for h in self._controls:
@@ -539,20 +394,10 @@ class ClientPanel:
         if not force and now - self._text_t < TEXT_PERIOD:
             return
         self._text_t = now
-        self._set("speed", self.speed, float(snap.speed))
-        self._set("max_v", self.max_v, round(float(snap.teleop_max[0]), 3))
-        self._set("max_w", self.max_w, round(float(snap.teleop_max[1]), 3))
+        self._sync_declared(snap)
         self._set("follower_mode", self.follower_mode, FOLLOWER_LABELS[snap.follower_mode])
-        for i, s in enumerate(self.rel):
-            self._set(f"rel{i}", s, round(float(snap.relative_twist[i]), 3))
         for s in self.rel:
             s.visible = snap.follower_mode == "relative"
-        self._set("ground_mu", self.ground_mu, round(float(snap.ground_friction), 3))
-        self._set("payload_mu", self.payload_mu, round(float(snap.payload_friction), 3))
-        self._set("leg_ego", self.leg_ego, round(float(snap.leg_targets[0]), 3))
-        self._set("leg_fol", self.leg_fol, round(float(snap.leg_targets[1]), 3))
-        self._set("noise", self.noise, bool(snap.noise))
-        self._set("bump_h", self.bump_h, round(100 * self.actions.bump_height, 2))
         payload_key = (snap.payload_name, snap.payload_size, snap.payload_mass)
         if self._written.get("payload") != payload_key:
             self._written["payload"] = payload_key
