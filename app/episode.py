@@ -151,14 +151,12 @@ class Episode:
         """Run to termination; returns the metrics summary."""
         t0 = _time.perf_counter()
         limit = max_steps or int(self.task_config.time_limit / 0.02) + 1
-        last = None
         for _ in range(limit):
-            last = self.step()
-            if last.done:
+            if self.step().done:
                 break
-        return self.summary(last, _time.perf_counter() - t0)
+        return self.summary(_time.perf_counter() - t0)
 
-    def summary(self, last: EpisodeStep | None = None, wall: float | None = None) -> dict:
+    def summary(self, wall: float | None = None) -> dict:
         r = self.last
         out = self.metrics.summary()
         out.update(

@@ -99,7 +99,7 @@ def _run(episode: Episode, path: TrackedPath) -> dict:
                                    f"{episode.world.time:.2f} s ({why}); no metrics")
         if last.done:
             break
-    return episode.summary(last, time.perf_counter() - t0)
+    return episode.summary(time.perf_counter() - t0)
 
 
 def _height(value: str) -> str | float:

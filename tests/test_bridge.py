@@ -15,9 +15,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from app.control.base import Controller
 from app.paths import TrackedPath, straight
-from app.ros.bridge import STOP_REPEATS, Ticker, run_live, run_replay, run_sim
+from app.ros.bridge import STOP_REPEATS, Ticker, run_live, run_replay
 from app.ros.safety import Clock
+from app.ros.sim_robots import run_sim
 from app.session import topics as T
 from tests.support import FakeClock
 
@@ -221,7 +223,7 @@ def test_live_watchdog_stops_the_robots_and_resumes_with_the_poses():
     last_pose, back = t0 + 1.005, t0 + 1.505
     arriving(fake, node, STILL, [(t0, last_pose), (back, float("inf"))])
 
-    class Constant:
+    class Constant(Controller):
         name = "constant"
 
         def reset(self) -> None:

@@ -80,11 +80,9 @@ def _link_inertia(mass: float) -> tuple[float, float, float]:
     return mass * D.LINK**2 / 12, mass * D.LINK**2 / 12, mass * 1e-4
 
 
-def build_urdf() -> str:
-    parts = ['<?xml version="1.0"?>\n<robot name="diablo">\n']
-    for name, rgba in COLORS.items():
-        parts.append(f'  <material name="{name}"><color rgba="{rgba}"/></material>\n')
-
+def _body_links() -> list[str]:
+    """The base link (torso) and the two cross bars fixed to it."""
+    parts = []
     parts.append('  <link name="base_link">\n')
     parts.append(_inertial(D.BASE_MASS, *D.BASE_INERTIA, xyz=(0.0, 0.0, D.BASE_BOX_CENTER_Z)))
     parts.append(_visual("base_link", "body.stl", "body"))
@@ -112,63 +110,78 @@ def build_urdf() -> str:
             f'  <joint name="bar_{tag}_fixed" type="fixed"><parent link="base_link"/>'
             f'<child link="bar_{tag}"/><origin xyz="{_f(x, 0, bar_z)}" rpy="0 0 0"/></joint>\n'
         )
+    return parts
 
+
+def _leg_links(side: str, sign: float) -> list[str]:
+    """One side's hip housing, thigh, shank and wheel, and the joints between them."""
+    parts = []
+    hx, hy, hz = _cylinder_inertia(D.HIP_HOUSING_MASS, D.HIP_HOUSING_RADIUS,
+                                   D.HIP_HOUSING_LENGTH)
+    parts.append(f'  <link name="hip_housing_{side}">\n')
+    parts.append(_inertial(D.HIP_HOUSING_MASS, hx, hy, hz))
+    parts.append(_visual(f"hip_housing_{side}", "hip_housing.stl", "dark"))
+    parts.append("  </link>\n")
+    parts.append(
+        f'  <joint name="hip_housing_{side}_fixed" type="fixed"><parent link="base_link"/>'
+        f'<child link="hip_housing_{side}"/>'
+        f'<origin xyz="{_f(0, sign * D.HIP_HOUSING_Y, 0)}" rpy="0 0 0"/></joint>\n'
+    )
+    # Thigh: from the hip (at the housing) down to the knee.
+    parts.append(f'  <link name="thigh_{side}">\n')
+    parts.append(_inertial(D.THIGH_MASS, *_link_inertia(D.THIGH_MASS),
+                           xyz=(0, sign * D.THIGH_Y / 2, -D.LINK / 2)))
+    parts.append(_visual(f"thigh_{side}", "thigh.stl", "accent",
+                         xyz=(0, sign * THIGH_VISUAL_Y, 0)))
+    parts.append("  </link>\n")
+    lo, hi = D.HIP_LIMITS
+    parts.append(
+        f'  <joint name="hip_{side}" type="revolute"><parent link="hip_housing_{side}"/>'
+        f'<child link="thigh_{side}"/><origin xyz="0 0 0" rpy="0 0 0"/>'
+        f'<axis xyz="0 1 0"/><limit lower="{lo:.6g}" upper="{hi:.6g}" effort="60" '
+        f'velocity="20"/></joint>\n'
+    )
+    parts.append(f'  <link name="shank_{side}">\n')
+    parts.append(_inertial(D.SHANK_MASS, *_link_inertia(D.SHANK_MASS),
+                           xyz=(0, sign * D.SHANK_Y / 2, -D.LINK / 2)))
+    parts.append(_visual(f"shank_{side}", "shank.stl", "dark",
+                         xyz=(0, sign * SHANK_VISUAL_Y, 0)))
+    parts.append("  </link>\n")
+    lo, hi = D.KNEE_LIMITS
+    parts.append(
+        f'  <joint name="knee_{side}" type="revolute"><parent link="thigh_{side}"/>'
+        f'<child link="shank_{side}"/>'
+        f'<origin xyz="{_f(0, sign * D.THIGH_Y, -D.LINK)}" rpy="0 0 0"/>'
+        f'<axis xyz="0 1 0"/><limit lower="{lo:.6g}" upper="{hi:.6g}" effort="60" '
+        f'velocity="20"/></joint>\n'
+    )
+    parts.append(f'  <link name="wheel_{side}">\n')
+    parts.append(_inertial(D.WHEEL_MASS, *D.WHEEL_INERTIA))
+    parts.append(_visual(f"wheel_{side}", "tyre.stl", "tyre"))
+    parts.append(_visual(f"wheel_{side}", "hub.stl", "hub", xyz=(0, sign * 0.002, 0)))
+    parts.append(
+        '    <collision><origin xyz="0 0 0" rpy="1.5707963 0 0"/>'
+        f'<geometry><cylinder radius="{D.WHEEL_RADIUS:.6g}" length="{D.WHEEL_WIDTH:.6g}"/>'
+        "</geometry></collision>\n"
+    )
+    parts.append("  </link>\n")
+    parts.append(
+        f'  <joint name="wheel_{side}" type="continuous"><parent link="shank_{side}"/>'
+        f'<child link="wheel_{side}"/>'
+        f'<origin xyz="{_f(0, sign * D.SHANK_Y, -D.LINK)}" rpy="0 0 0"/>'
+        '<axis xyz="0 1 0"/><limit effort="10" velocity="40"/></joint>\n'
+    )
+    return parts
+
+
+def build_urdf() -> str:
+    parts = ['<?xml version="1.0"?>\n<robot name="diablo">\n']
+    for name, rgba in COLORS.items():
+        parts.append(f'  <material name="{name}"><color rgba="{rgba}"/></material>\n')
+
+    parts += _body_links()
     for side, sign in (("left", 1.0), ("right", -1.0)):
-        hx, hy, hz = _cylinder_inertia(D.HIP_HOUSING_MASS, D.HIP_HOUSING_RADIUS,
-                                       D.HIP_HOUSING_LENGTH)
-        parts.append(f'  <link name="hip_housing_{side}">\n')
-        parts.append(_inertial(D.HIP_HOUSING_MASS, hx, hy, hz))
-        parts.append(_visual(f"hip_housing_{side}", "hip_housing.stl", "dark"))
-        parts.append("  </link>\n")
-        parts.append(
-            f'  <joint name="hip_housing_{side}_fixed" type="fixed"><parent link="base_link"/>'
-            f'<child link="hip_housing_{side}"/>'
-            f'<origin xyz="{_f(0, sign * D.HIP_HOUSING_Y, 0)}" rpy="0 0 0"/></joint>\n'
-        )
-        # Thigh: from the hip (at the housing) down to the knee.
-        parts.append(f'  <link name="thigh_{side}">\n')
-        parts.append(_inertial(D.THIGH_MASS, *_link_inertia(D.THIGH_MASS),
-                               xyz=(0, sign * D.THIGH_Y / 2, -D.LINK / 2)))
-        parts.append(_visual(f"thigh_{side}", "thigh.stl", "accent",
-                             xyz=(0, sign * THIGH_VISUAL_Y, 0)))
-        parts.append("  </link>\n")
-        lo, hi = D.HIP_LIMITS
-        parts.append(
-            f'  <joint name="hip_{side}" type="revolute"><parent link="hip_housing_{side}"/>'
-            f'<child link="thigh_{side}"/><origin xyz="0 0 0" rpy="0 0 0"/>'
-            f'<axis xyz="0 1 0"/><limit lower="{lo:.6g}" upper="{hi:.6g}" effort="60" '
-            f'velocity="20"/></joint>\n'
-        )
-        parts.append(f'  <link name="shank_{side}">\n')
-        parts.append(_inertial(D.SHANK_MASS, *_link_inertia(D.SHANK_MASS),
-                               xyz=(0, sign * D.SHANK_Y / 2, -D.LINK / 2)))
-        parts.append(_visual(f"shank_{side}", "shank.stl", "dark",
-                             xyz=(0, sign * SHANK_VISUAL_Y, 0)))
-        parts.append("  </link>\n")
-        lo, hi = D.KNEE_LIMITS
-        parts.append(
-            f'  <joint name="knee_{side}" type="revolute"><parent link="thigh_{side}"/>'
-            f'<child link="shank_{side}"/>'
-            f'<origin xyz="{_f(0, sign * D.THIGH_Y, -D.LINK)}" rpy="0 0 0"/>'
-            f'<axis xyz="0 1 0"/><limit lower="{lo:.6g}" upper="{hi:.6g}" effort="60" '
-            f'velocity="20"/></joint>\n'
-        )
-        parts.append(f'  <link name="wheel_{side}">\n')
-        parts.append(_inertial(D.WHEEL_MASS, *D.WHEEL_INERTIA))
-        parts.append(_visual(f"wheel_{side}", "tyre.stl", "tyre"))
-        parts.append(_visual(f"wheel_{side}", "hub.stl", "hub", xyz=(0, sign * 0.002, 0)))
-        parts.append(
-            '    <collision><origin xyz="0 0 0" rpy="1.5707963 0 0"/>'
-            f'<geometry><cylinder radius="{D.WHEEL_RADIUS:.6g}" length="{D.WHEEL_WIDTH:.6g}"/>'
-            "</geometry></collision>\n"
-        )
-        parts.append("  </link>\n")
-        parts.append(
-            f'  <joint name="wheel_{side}" type="continuous"><parent link="shank_{side}"/>'
-            f'<child link="wheel_{side}"/>'
-            f'<origin xyz="{_f(0, sign * D.SHANK_Y, -D.LINK)}" rpy="0 0 0"/>'
-            '<axis xyz="0 1 0"/><limit effort="10" velocity="40"/></joint>\n'
-        )
+        parts += _leg_links(side, sign)
     parts.append("</robot>\n")
     return "".join(parts)
 

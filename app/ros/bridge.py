@@ -36,14 +36,13 @@ from app.ros.env import (
     import_ros,
     make_array,
     make_path,
-    make_pose,
     make_twist,
     pose6_from_msg,
     wait_for_master,
 )
 from app.ros.safety import MONOTONIC, WATCHDOG_TIMEOUT, Clock, TwistLimits, Watchdog
 from app.session import topics as T
-from app.task import ACTION_LIMITS, PathTask, TaskConfig, sanitize_action
+from app.task import PathTask, TaskConfig, sanitize_action
 
 RATE_HZ = 50.0
 STOP_REPEATS = 5
@@ -248,7 +247,61 @@ def _planar(p6) -> list[float]:
     return [p6[0], p6[1], p6[5]]
 
 
-def run_live(node: RosNode, controller: Controller | Callable[[], Controller], path: TrackedPath, *,
+def _end_reason(result) -> str:
+    return ("goal reached" if result.success[0] else
+            "payload off the path" if result.off_path[0] else
+            "robot distance out of range" if result.bad_distance[0] else
+            "payload dropped")
+
+
+def _publish_errors(ros, pub_errors, r) -> list[float]:
+    """Publish the task's errors (and nearest waypoint, progress); returns the four errors."""
+    errs = [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
+            float(r.geo_he[0])]
+    pub_errors.publish(make_array(ros, T.ERROR_FIELDS,
+                                  [*errs, int(r.nearest[0]), float(r.progress[0])]))
+    return errs
+
+
+def _live_outputs(node: RosNode, path: TrackedPath):
+    """The live loop's publishers (action, errors; the path latched) and its task."""
+    pub_action = node.publisher(T.ACTION, node.ros.Float32MultiArray)
+    pub_errors = node.publisher(T.ERRORS, node.ros.Float32MultiArray)
+    node.publisher(T.PATH, node.ros.Path, latch=True).publish(make_path(node.ros, path.points))
+    return pub_action, pub_errors, PathTask(path, 1, TaskConfig(time_limit=math.inf))
+
+
+def _switch(get: Callable[[], Controller], ctrl: Controller, recorder) -> Controller:
+    """The controller to use now (the browser's mode switch may have changed it)."""
+    current = get()
+    if current is not ctrl:
+        current.reset()
+        log(f"live: controller -> {current.name}")
+        if recorder is not None:
+            recorder.event("mode", controller=current.name)
+    return current
+
+
+def _observe(node: RosNode, task: PathTask, result, t: float, action: np.ndarray):
+    """The latest mocap poses (6-vectors by topic, planar poses) and the task's step."""
+    p6 = {k: node.poses[k] for k in T.POSE_TOPICS}
+    poses = np.array([_planar(p6[k]) for k in T.POSE_TOPICS])
+    z = np.array([p6[T.POSE_BOX][2]])
+    if result is None:
+        return p6, poses, task.reset(poses[None], z)
+    return p6, poses, task.evaluate(poses[None], z, np.array([t]), action[None])
+
+
+def _record_live(recorder, t: float, action, commands, p6, errs, r) -> None:
+    e, f, lateral = commands
+    recorder.record(t=t, action=action, cmd_ego=e, cmd_follower=f, ego=p6[T.POSE_EGO],
+                    follower=p6[T.POSE_FOLLOWER], payload=p6[T.POSE_BOX], errors=errs,
+                    lateral=lateral, nearest=int(r.nearest[0]), progress=float(r.progress[0]),
+                    obs=r.obs[0], dropped=bool(r.dropped[0]))
+
+
+def run_live(node: RosNode, controller: Controller | Callable[[], Controller],
+             path: TrackedPath, *,
              limits: TwistLimits = DEFAULT_LIMITS, watchdog_timeout: float = WATCHDOG_TIMEOUT,
              recorder=None, duration: float | None = None, wait: float = 10.0,
              stop_at_end: bool = True, should_stop: Callable[[], bool] = lambda: False,
@@ -263,16 +316,12 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
     out = CommandOut(node, limits, clock)
     dog = Watchdog(T.POSE_TOPICS, watchdog_timeout, clock.now)
     node.subscribe_poses(T.POSE_TOPICS, dog)
-    pub_action = node.publisher(T.ACTION, node.ros.Float32MultiArray)
-    pub_errors = node.publisher(T.ERRORS, node.ros.Float32MultiArray)
-    node.publisher(T.PATH, node.ros.Path, latch=True).publish(make_path(node.ros, path.points))
-    task = PathTask(path, 1, TaskConfig(time_limit=math.inf))
+    pub_action, pub_errors, task = _live_outputs(node, path)
     _sigterm_as_interrupt()
     ctrl = get()
     if recorder is not None:
-        recorder.begin(path=path, controller=ctrl.name,
-                       extra={"mode": "drive-live", "limits": [limits.max_forward,
-                                                               limits.max_yaw]})
+        recorder.begin(path=path, controller=ctrl.name, extra={
+            "mode": "drive-live", "limits": [limits.max_forward, limits.max_yaw]})
     status = 0
     try:
         _wait_poses(dog, wait, should_stop, clock)
@@ -288,26 +337,10 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
                 out.send((0.0, 0.0), (0.0, 0.0))
                 ticker.wait()
                 continue
-            current = get()
-            if current is not ctrl:
-                ctrl = current
-                ctrl.reset()
-                log(f"live: controller -> {ctrl.name}")
-                if recorder is not None:
-                    recorder.event("mode", controller=ctrl.name)
-            p6 = {k: node.poses[k] for k in T.POSE_TOPICS}
-            poses = np.array([_planar(p6[k]) for k in T.POSE_TOPICS])
-            z = np.array([p6[T.POSE_BOX][2]])
-            if result is None:
-                result = task.reset(poses[None], z)
-            else:
-                result = task.evaluate(poses[None], z, np.array([t]), action[None])
+            ctrl = _switch(get, ctrl, recorder)
+            p6, poses, result = _observe(node, task, result, t, action)
             if stop_at_end and bool(result.done[0]):
-                why = ("goal reached" if result.success[0] else
-                       "payload off the path" if result.off_path[0] else
-                       "robot distance out of range" if result.bad_distance[0] else
-                       "payload dropped")
-                log(f"live: task ended ({why}); robots stopped")
+                log(f"live: task ended ({_end_reason(result)}); robots stopped")
                 status = 0 if result.success[0] else 3
                 break
             raw = ctrl.act(ControlInput(t, poses, result.obs[0], path, result.extra[0]))
@@ -317,17 +350,10 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
             e, f = out.send((action[0], action[1]), (bvx, bw))
             pub_action.publish(make_array(node.ros, T.ACTION_FIELDS, action))
             r = result
-            errs = [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
-                    float(r.geo_he[0])]
-            pub_errors.publish(make_array(node.ros, T.ERROR_FIELDS,
-                                          [*errs, int(r.nearest[0]), float(r.progress[0])]))
+            errs = _publish_errors(node.ros, pub_errors, r)
             t += 1.0 / RATE_HZ
             if recorder is not None:
-                recorder.record(t=t, action=action, cmd_ego=e, cmd_follower=f,
-                                ego=p6[T.POSE_EGO], follower=p6[T.POSE_FOLLOWER],
-                                payload=p6[T.POSE_BOX], errors=errs, lateral=bvy,
-                                nearest=int(r.nearest[0]), progress=float(r.progress[0]),
-                                obs=r.obs[0], dropped=bool(r.dropped[0]))
+                _record_live(recorder, t, action, (e, f, bvy), p6, errs, r)
             if duration is not None and t >= duration - 1e-9:
                 break
             ticker.wait()
@@ -336,86 +362,4 @@ def run_live(node: RosNode, controller: Controller | Callable[[], Controller], p
         out.stop()
 
 
-# ---------------------------------------------------------------------------------- sim
-def run_sim(node: RosNode, world, path: TrackedPath, *, limits: TwistLimits = DEFAULT_LIMITS,
-            cmd_timeout: float = WATCHDOG_TIMEOUT, recorder=None,
-            duration: float | None = None, realtime: float = 1.0,
-            should_stop: Callable[[], bool] = lambda: False, clock: Clock = MONOTONIC) -> int:
-    """The simulator as the robots: publish mocap poses (and errors) at 50 Hz of clock time
-    (``realtime`` x), step the world with the latest twists from /cmd_vel and
-    /cmd_vel_follower; a robot whose command is older than ``cmd_timeout`` of clock time
-    gets zero."""
-    if not (math.isfinite(realtime) and 0.1 <= realtime <= 10.0):
-        raise ValueError(f"--realtime: must be within 0.1..10, got {realtime!r}")
-    ros = node.ros
-    dog = Watchdog([T.CMD_EGO, T.CMD_FOLLOWER], cmd_timeout, clock.now)
-    node.subscribe_twists([T.CMD_EGO, T.CMD_FOLLOWER], dog)
-    pubs = {k: node.publisher(k, ros.PoseStamped) for k in T.POSE_TOPICS}
-    pub_errors = node.publisher(T.ERRORS, ros.Float32MultiArray)
-    node.publisher(T.PATH, ros.Path, latch=True).publish(make_path(ros, path.points))
-    task = PathTask(path, 1, TaskConfig(time_limit=math.inf))
-    s = world.state()
-    result = task.reset(world.planar_poses()[None], np.array([s.payload[2]]))
-    if recorder is not None:
-        from dataclasses import asdict
-
-        recorder.begin(config=world.config, path=path, controller="ros",
-                       bumps=[{"id": i, **asdict(b)} for i, b in sorted(world.bumps.items())],
-                       leg=[fw.leg_target for fw in world.firmware],
-                       extra={"mode": "drive-sim", "lowlevel": asdict(world.lowlevel_config)})
-    _sigterm_as_interrupt()
-
-    def publish(state) -> None:
-        stamp = ros.rospy.Time.now()
-        for topic, pose in zip(T.POSE_TOPICS, (state.ego, state.follower, state.payload),
-                               strict=True):
-            pubs[topic].publish(make_pose(ros, pose, stamp))
-
-    log(f"sim: publishing mocap poses, obeying {T.CMD_EGO} and {T.CMD_FOLLOWER} "
-        f"(timeout {cmd_timeout}s); Ctrl-C quits")
-    publish(s)
-    ticker = Ticker(RATE_HZ, realtime, clock)
-    k = 0
-    while not should_stop():
-        now = clock.now()
-        e = limits.clamp(*node.twists.get(T.CMD_EGO, (0.0, 0.0))) \
-            if dog.age(T.CMD_EGO, now) <= cmd_timeout else (0.0, 0.0)
-        f = limits.clamp(*node.twists.get(T.CMD_FOLLOWER, (0.0, 0.0))) \
-            if dog.age(T.CMD_FOLLOWER, now) <= cmd_timeout else (0.0, 0.0)
-        pre = world.planar_poses()
-        info = world.step(ego_twist=e, follower_twist=f)
-        if info.physics_error:
-            log(f"sim: physics error ({info.physics_error}); resetting the world")
-            world.reset()
-            task.reset(world.planar_poses()[None], np.array([world.state().payload[2]]))
-        s = world.state()
-        k += 1
-        rel = geometry.relative_twist(geometry.relative(pre[0], pre[1]),
-                                      np.array([f[0], 0.0, f[1]]))
-        action = np.array([e[0], e[1], rel[0], rel[1], rel[2]])
-        result = task.evaluate(world.planar_poses()[None], np.array([s.payload[2]]),
-                               np.array([s.time]), np.clip(action, -ACTION_LIMITS,
-                                                           ACTION_LIMITS)[None])
-        publish(s)
-        r = result
-        errs = [float(r.paper_cte[0]), float(r.paper_he[0]), float(r.geo_cte[0]),
-                float(r.geo_he[0])]
-        pub_errors.publish(make_array(ros, T.ERROR_FIELDS,
-                                      [*errs, int(r.nearest[0]), float(r.progress[0])]))
-        if recorder is not None:
-            recorder.record(t=k / RATE_HZ, sim_t=s.time, action=action, cmd_ego=e,
-                            cmd_follower=f,
-                            exec_ego=info.ego_twist, exec_follower=info.follower_twist,
-                            ego=s.ego, follower=s.follower, payload=s.payload,
-                            errors=errs, nearest=int(r.nearest[0]),
-                            progress=float(r.progress[0]), obs=r.obs[0],
-                            leg=[fw.leg_target for fw in world.firmware],
-                            dropped=s.dropped)
-        if duration is not None and k / RATE_HZ >= duration - 1e-9:
-            break
-        ticker.wait()
-    return 0
-
-
-__all__ = ["RosNode", "CommandOut", "Ticker", "run_replay", "run_live", "run_sim",
-           "wait_for_master"]
+__all__ = ["RosNode", "CommandOut", "Ticker", "run_replay", "run_live", "wait_for_master"]

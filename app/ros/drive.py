@@ -54,7 +54,13 @@ def parser() -> argparse.ArgumentParser:
                "Topics: docs/sessions_and_ros.md.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="mode", metavar="MODE", required=True)
+    _replay_parser(sub)
+    _live_parser(sub)
+    _sim_parser(sub)
+    return p
 
+
+def _replay_parser(sub) -> None:
     r = sub.add_parser("replay", help="publish a recorded session's commands to the robots",
                        description="Publish the commanded twists of SESSION on /cmd_vel and "
                                    "/cmd_vel_follower at 50 Hz. The robots' mocap poses must "
@@ -69,6 +75,8 @@ def parser() -> argparse.ArgumentParser:
                    help="replay open loop without mocap poses (no pose watchdog)")
     _common(r)
 
+
+def _live_parser(sub) -> None:
     lv = sub.add_parser("live", help="drive the real robots with a controller on mocap poses",
                         description="The paper's deployment loop: mocap poses -> observation "
                                     "-> controller -> /cmd_vel, /cmd_vel_follower at 50 Hz. "
@@ -91,6 +99,8 @@ def parser() -> argparse.ArgumentParser:
                     help="do not stop when the task ends (goal, off path, ...)")
     _common(lv)
 
+
+def _sim_parser(sub) -> None:
     s = sub.add_parser("sim", help="the simulator as the robots (mocap out, /cmd_vel in)",
                        description="Run the simulator in real time as if it were the robots: "
                                    "it publishes the mocap poses on the real topic names and "
@@ -109,7 +119,6 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--realtime", type=_positive, default=1.0,
                    help="speed relative to the wall clock (default 1)")
     _common(s)
-    return p
 
 
 def _height(value: str):
@@ -140,6 +149,34 @@ def app_controller_getter(app):
     return current
 
 
+def _inputs(args) -> dict:
+    """What the mode needs, read and checked before the node starts: the session (replay),
+    the path and the controller (live; ``app`` for the browser's), the world (sim)."""
+    if args.mode == "replay":
+        from app.session.format import load_session
+
+        session = load_session(args.session)
+        for w in session.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        return {"session": session}
+    from app.paths import TrackedPath
+
+    path = TrackedPath.from_file(args.path)
+    if args.mode == "live" and args.controller == "browser":
+        app = browser_controller_app(path, args.policy, args.port)
+        return {"path": path, "app": app, "controller": app_controller_getter(app)}
+    if args.mode == "live":
+        from app.evaluate import make_controller
+
+        return {"path": path, "controller": make_controller(args.controller, path, args.policy)}
+    from app.episode import place_bumps, sim_config_for
+    from app.sim.world import World
+
+    world = World(sim_config_for(path, args.payload, _height(args.height), args.seed))
+    place_bumps(world, path, args.bumps)
+    return {"path": path, "world": world}
+
+
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     from app.ros.env import MasterUnavailable, RosUnavailable
@@ -153,47 +190,28 @@ def main(argv: list[str]) -> int:
     app = None
     try:
         # Everything that can fail on user input is checked before the node starts.
-        if args.mode == "replay":
-            from app.session.format import load_session
-
-            session = load_session(args.session)
-            for w in session.warnings:
-                print(f"warning: {w}", file=sys.stderr)
-        else:
-            from app.paths import TrackedPath
-
-            path = TrackedPath.from_file(args.path)
-        if args.mode == "live" and args.controller == "browser":
-            app = browser_controller_app(path, args.policy, args.port)
-            controller = app_controller_getter(app)
-        elif args.mode == "live":
-            from app.evaluate import make_controller
-
-            controller = make_controller(args.controller, path, args.policy)
-        if args.mode == "sim":
-            from app.episode import place_bumps, sim_config_for
-            from app.sim.world import World
-
-            world = World(sim_config_for(path, args.payload, _height(args.height), args.seed))
-            place_bumps(world, path, args.bumps)
+        inputs = _inputs(args)
+        app = inputs.get("app")
         if getattr(args, "record", None):
             from app.session.recorder import Recorder
 
             recorder = Recorder(args.record, source=f"drive-{args.mode}")
 
-        from app.ros.bridge import RosNode, run_live, run_replay, run_sim
+        from app.ros.bridge import RosNode, run_live, run_replay
+        from app.ros.sim_robots import run_sim
 
         node = RosNode(args.node_name, wait_master=args.wait)
+        session, path = inputs.get("session"), inputs.get("path")
         if args.mode == "replay":
             return run_replay(node, session, limits=limits, watchdog_timeout=args.watchdog,
                               use_watchdog=not args.no_watchdog, speed=args.speed,
                               start=args.start, end=args.end, loop=args.loop, wait=args.wait)
         if args.mode == "live":
-            return run_live(node, controller, path, limits=limits,
+            return run_live(node, inputs["controller"], path, limits=limits,
                             watchdog_timeout=args.watchdog, recorder=recorder,
                             duration=args.duration, wait=args.wait,
                             stop_at_end=not args.keep_going)
-        return run_sim(node, world, path, limits=limits, cmd_timeout=args.watchdog,
+        return run_sim(node, inputs["world"], path, limits=limits, cmd_timeout=args.watchdog,
                        recorder=recorder, duration=args.duration, realtime=args.realtime)
     except (RosUnavailable, MasterUnavailable) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -10,7 +10,7 @@ keep the robots' state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -24,6 +24,7 @@ from app.sim.config import SimConfig, _check_friction, _float_list, resolve_heig
 from app.sim.layout import QposLayout
 from app.sim.lowlevel import LowLevelConfig, RobotFirmware, leg_joint_targets, measured_leg_length
 from app.sim.spring import Spring
+from app.sim.state import Bump, StepInfo, WorldState, _quat_to_rpy
 
 CONTROL_DT = 0.02
 DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
@@ -33,53 +34,6 @@ ROBOTS = scene.ROBOTS
 _LIMITS = ACTION_LIMITS.tolist()
 _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
               int(mujoco.mjtWarning.mjWARN_BADQVEL)]
-
-
-@dataclass
-class Bump:
-    x: float
-    y: float
-    yaw: float
-    height: float
-    length: float
-
-
-@dataclass
-class WorldState:
-    """A snapshot; poses are (x, y, z, roll, pitch, yaw) in the world frame; ``qpos`` is a
-    copy of MuJoCo's (what the browser draws, through ``mj_kinematics``)."""
-
-    time: float
-    qpos: np.ndarray
-    ego: np.ndarray
-    follower: np.ndarray
-    payload: np.ndarray
-    wheel_speeds: np.ndarray  # (2 robots, left/right) rad/s
-    leg_lengths: np.ndarray  # (2 robots, left/right) m
-    body_twists: np.ndarray  # executed (v, w) per robot, as commanded to the firmware
-    dropped_lateral: float  # follower lateral velocity the action asked for but cannot do
-    payload_on: dict[str, bool]
-    dropped: bool
-
-    def planar(self, name: str) -> np.ndarray:
-        p = getattr(self, name)
-        return np.array([p[0], p[1], p[5]])
-
-
-@dataclass
-class StepInfo:
-    ego_twist: tuple[float, float]
-    follower_twist: tuple[float, float]
-    dropped_lateral: float
-    physics_error: str | None = None
-
-
-def _quat_to_rpy(q) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 class World:
@@ -106,7 +60,7 @@ class World:
         self._robot_geoms = {r: [m.geom(f"{r}/{g}").id for g in ("torso", "bar_front",
                                                                    "bar_rear")]
                              for r in ROBOTS}
-        # Actuator order per robot: hip_l, knee_l, wheel_l, hip_r, knee_r, wheel_r.
+        # Actuators per robot: legs hip_l, knee_l, hip_r, knee_r; wheels left, right.
         self._leg_act = np.array([[m.actuator(f"{r}/{j}_{s}").id for s in ("left", "right")
                                    for j in ("hip", "knee")] for r in ROBOTS])
         self._wheel_act = np.array([[m.actuator(f"{r}/wheel_{s}").id

@@ -19,9 +19,14 @@ def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}{unit}"
 
 
-def text(self, snap: Snapshot) -> None:
-    """The status, recording, metrics, command, path and drawing read-outs of ``self`` (a
-    ClientPanel); each Markdown widget is written only when its text changed."""
+def _write(self, key: str, widget, content: str) -> None:
+    """Write a Markdown widget of ``self`` only when its text changed."""
+    if self._written.get(key) != content:
+        self._written[key] = content
+        widget.content = content
+
+
+def _status(snap: Snapshot) -> str:
     state = "running" if snap.running else "paused"
     reason = (f" — {md(snap.pause_reason)}" if (not snap.running and snap.pause_reason)
               else "")
@@ -29,16 +34,10 @@ def text(self, snap: Snapshot) -> None:
     status = f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{reason}"
     if snap.message and snap.running:
         status += f"  \n{md(snap.message)}"
-    if self._written.get("status") != status:
-        self._written["status"] = status
-        self.status_md.content = status
-    rec = getattr(self.app, "recorder", None)
-    if rec is not None and hasattr(self, "rec_md"):
-        text = (f"Recording every run to **{md(rec.file.name)}** "
-                f"({rec.written_samples} samples)")
-        if self._written.get("rec") != text:
-            self._written["rec"] = text
-            self.rec_md.content = text
+    return status
+
+
+def _metrics(snap: Snapshot) -> str:
     m = snap.metrics
     rows = [
         "| | now | RMSE | max |", "|---|---|---|---|",
@@ -54,38 +53,44 @@ def text(self, snap: Snapshot) -> None:
     flags = [f for f, on in (("payload dropped", snap.dropped), ("off path", snap.off_path),
                              ("robot distance out of range", snap.bad_distance),
                              ("goal reached", snap.success)) if on]
-    metrics = ("\n".join(rows) +
-               f"\n\nCompletion **{100 * snap.completion:.0f}%** "
-               f"({snap.progress:.2f} of {snap.path.length:.2f} m) · drops **{snap.drops}**"
-               + (f"  \n{', '.join(flags)}" if flags else ""))
-    if self._written.get("metrics") != metrics:
-        self._written["metrics"] = metrics
-        self.metrics_md.content = metrics
-    c = snap.command
-    cmd = (f"Ego (v, w): **{snap.ego_twist[0]:+.2f} m/s, {snap.ego_twist[1]:+.2f} rad/s**  \n"
-           f"Follower (v, w): **{snap.follower_twist[0]:+.2f} m/s, "
-           f"{snap.follower_twist[1]:+.2f} rad/s**  \n"
-           f"Lateral velocity not executable: **{snap.dropped_lateral:+.3f} m/s**  \n"
-           f"Action (v_e, w_e, v_fx, v_fy, w_f): "
-           f"{', '.join(f'{v:+.2f}' for v in c)}")
-    if self._written.get("cmd") != cmd:
-        self._written["cmd"] = cmd
-        self.cmd_md.content = cmd
-    p = snap.path
-    path_text = (f"**{md(p.source)}**: {len(p)} waypoints, {p.length:.2f} m, "
-                 f"spacing {p.spacing:.3f} m")
-    if self._written.get("path_md") != path_text:
-        self._written["path_md"] = path_text
-        self.path_md.content = path_text
+    return ("\n".join(rows) +
+            f"\n\nCompletion **{100 * snap.completion:.0f}%** "
+            f"({snap.progress:.2f} of {snap.path.length:.2f} m) · drops **{snap.drops}**"
+            + (f"  \n{', '.join(flags)}" if flags else ""))
+
+
+def _command(snap: Snapshot) -> str:
+    return (f"Ego (v, w): **{snap.ego_twist[0]:+.2f} m/s, {snap.ego_twist[1]:+.2f} rad/s**  \n"
+            f"Follower (v, w): **{snap.follower_twist[0]:+.2f} m/s, "
+            f"{snap.follower_twist[1]:+.2f} rad/s**  \n"
+            f"Lateral velocity not executable: **{snap.dropped_lateral:+.3f} m/s**  \n"
+            f"Action (v_e, w_e, v_fx, v_fy, w_f): "
+            f"{', '.join(f'{v:+.2f}' for v in snap.command)}")
+
+
+def _drawing(self) -> str:
     d = self.actions.drawer
-    if d.active:
-        draw = (f"Drawing: **{len(d.points)}** corners (click the ground; Finish "
-                f"smooths them)" if d.owner == self.cid else "Another client is drawing.")
-    else:
-        draw = "Not drawing."
-    if self._written.get("draw_md") != draw:
-        self._written["draw_md"] = draw
-        self.draw_md.content = draw
+    if not d.active:
+        return "Not drawing."
+    return (f"Drawing: **{len(d.points)}** corners (click the ground; Finish smooths them)"
+            if d.owner == self.cid else "Another client is drawing.")
+
+
+def text(self, snap: Snapshot) -> None:
+    """The status, recording, metrics, command, path and drawing read-outs of ``self`` (a
+    ClientPanel); each Markdown widget is written only when its text changed."""
+    _write(self, "status", self.status_md, _status(snap))
+    rec = getattr(self.app, "recorder", None)
+    if rec is not None and hasattr(self, "rec_md"):
+        _write(self, "rec", self.rec_md, f"Recording every run to **{md(rec.file.name)}** "
+                                         f"({rec.written_samples} samples)")
+    _write(self, "metrics", self.metrics_md, _metrics(snap))
+    _write(self, "cmd", self.cmd_md, _command(snap))
+    p = snap.path
+    _write(self, "path_md", self.path_md, f"**{md(p.source)}**: {len(p)} waypoints, "
+                                          f"{p.length:.2f} m, spacing {p.spacing:.3f} m")
+    _write(self, "draw_md", self.draw_md, _drawing(self))
+
 
 def plots(self, h: np.ndarray) -> None:
     """The CTE and HE plots of ``self`` (a ClientPanel): the last 30 s, at most 300
