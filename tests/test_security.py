@@ -8,13 +8,13 @@ from __future__ import annotations
 import http.client
 import shutil
 import time
-from pathlib import Path as FsPath
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
 from app.limits import UPLOAD_MAX_BYTES
-from app.paths import Path, save_path, straight
+from app.paths import TrackedPath, save_path, straight
 from app.safefiles import safe_filename
 from app.ui.access import Access, AccessConfig
 from app.ui.server import App
@@ -35,11 +35,11 @@ def wait_for(cond, timeout: float = 10.0, what: str = "condition"):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def make_app(tmp_path: FsPath, access: AccessConfig | None = None, sessions=True) -> App:
+def make_app(tmp_path: Path, access: AccessConfig | None = None, sessions=True) -> App:
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir(exist_ok=True)
     save_path(paths_dir / "straight_5m.csv", straight(5.0))
-    return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    return App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
                policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
                verbose=False, load_policy_async=False,
                sessions_dir=str(tmp_path / "sessions") if sessions else None,
@@ -354,7 +354,7 @@ def test_taking_control_ends_the_old_drivers_drag_and_spring(app):
     b, b_id = join(app)
     try:
         app.actions.set_mode(a_id, "manual")
-        e = app.runner.snapshot.bases[0]
+        e = app.runner.snapshot.planar[0]
         grab = (e[0], e[1], 0.75)
         app.on_handle_drag(_drag(a_id, "start", grab=grab))
         app.on_handle_drag(_drag(a_id, "update", 0.4, grab))
@@ -410,8 +410,8 @@ def test_a_replay_ends_when_its_client_goes(app):
         wait_for(lambda: app.lock.owner == b_id, what="control to pass on")
         wait_for(lambda: not panel._thread.is_alive(), timeout=2, what="the replay to stop")
         assert app.holdings.replay_holder is None
-        ego = app.server.scene.get_handle_by_name("/ego")
-        wait_for(lambda: abs(ego.position[0] - app.runner.snapshot.bases[0][0]) < 0.05,
+        ego = app.server.scene.get_handle_by_name("/ego/base_link")
+        wait_for(lambda: abs(ego.position[0] - app.runner.snapshot.planar[0][0]) < 0.05,
                  what="live drawing to resume")
         assert any("took over" in x.get("body", "") for x in b.notifications)
     finally:

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +18,7 @@ from app.__main__ import main as app_main
 from app.control.base import IdleController
 from app.control.baseline import BaselineController
 from app.episode import Episode, sim_config_for
-from app.paths import Path
+from app.paths import TrackedPath
 from app.session.export import ExportError, export_session
 from app.session.format import SessionBusy, SessionError, is_being_recorded, load_session
 from app.session.recorder import Recorder, RecorderError
@@ -27,19 +27,19 @@ from app.sim.world import World
 from app.task import TaskConfig
 from tests.support import wait_for
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
 SINE = ROOT / "paths" / "gradual_sine.csv"
 
 
 def _episode(path_file=STRAIGHT, controller=None) -> Episode:
-    path = Path.from_file(path_file)
+    path = TrackedPath.from_file(path_file)
     world = World(sim_config_for(path))
     return Episode(world, path, controller or BaselineController(path),
                    TaskConfig.for_evaluation(path))
 
 
-def record_demo(file, steps: int = 150) -> FsPath:
+def record_demo(file, steps: int = 150) -> Path:
     """A short baseline run with one of each kind of event."""
     ep = _episode()
     rec = Recorder(file)
@@ -57,7 +57,7 @@ def record_demo(file, steps: int = 150) -> FsPath:
             ep.world.set_payload_friction(0.5)
         ep.step()
     rec.close()
-    return FsPath(file)
+    return Path(file)
 
 
 def _gapless(t: np.ndarray) -> bool:
@@ -112,7 +112,7 @@ def test_recorder_records_payload_changes_path_changes_and_drops(tmp_path):
     rec.attach(ep)
     ep.step()
     ep.world.set_payload("S2")
-    ep.set_path(Path(np.column_stack([np.linspace(0, 3, 50), np.zeros(50)]), "line3"))
+    ep.set_path(TrackedPath(np.column_stack([np.linspace(0, 3, 50), np.zeros(50)]), "line3"))
     for _ in range(400):  # the follower backs away: the payload falls
         ep.step(np.array([0.5, 0.0, -0.5, 0.0, 0.0]))
         if ep.world.state().dropped:
@@ -228,12 +228,12 @@ KILL_SCRIPT = textwrap.dedent("""
     import numpy as np
     from app.control.baseline import BaselineConfig, BaselineController
     from app.episode import Episode, sim_config_for
-    from app.paths import Path
+    from app.paths import TrackedPath
     from app.session.recorder import Recorder
     from app.sim.world import World
     from app.task import TaskConfig
 
-    path = Path.from_file(sys.argv[2])
+    path = TrackedPath.from_file(sys.argv[2])
     ep = Episode(World(sim_config_for(path)), path,
                  BaselineController(path, BaselineConfig(speed=0.15)),
                  TaskConfig(time_limit=1e9))
@@ -295,7 +295,7 @@ def test_sigkill_at_61s_keeps_the_first_60s_complete(tmp_path):
 
 # ----------------------------------------------------------------------- damaged sessions
 @pytest.fixture(scope="module")
-def good_session(tmp_path_factory) -> FsPath:
+def good_session(tmp_path_factory) -> Path:
     return record_demo(tmp_path_factory.mktemp("good") / "good.session.jsonl", steps=100)
 
 
@@ -323,7 +323,7 @@ def test_truncated_session_loads_what_is_complete(good_session, tmp_path, cut):
                                 b'"e":[0,0,0,0,0,0],"f":[0,0,0,0,0,0],"p":[0,0,0,0,0,0],'
                                 b'"err":[0,0,0,0]}'] + lines[5:], r"line 6: field 'a'"),
     (lambda lines: [b'{"hello": 1}'] + lines[1:], r"line 1: not a diablo-pair session"),
-    (lambda lines: [lines[0].replace(b'"version":1', b'"version":99')] + lines[1:],
+    (lambda lines: [lines[0].replace(b'"version":2', b'"version":99')] + lines[1:],
      r"version 99 is newer"),
     (lambda lines: [b"\x89PNG\r\n\x1a\n\x00\x00garbage"], r"line 1: not a diablo-pair"),
     (lambda lines: [], r"empty file"),
@@ -367,7 +367,7 @@ def test_export_of_a_truncated_session_warns_and_exports(good_session, tmp_path,
 
 
 # --------------------------------------------------------------------------- export errors
-def _make_unwritable(folder: FsPath):
+def _make_unwritable(folder: Path):
     """Return an undo function. Root ignores permissions, so as root use chattr +i."""
     if os.geteuid() != 0:
         folder.chmod(0o555)
@@ -481,6 +481,38 @@ def test_replay_api(good_session):
     assert replay.path_at(0.5).shape[1] == 2 and replay.header["controller"] == "baseline"
 
 
+def test_sessions_carry_qpos_and_version_1_files_still_load(good_session, tmp_path):
+    s = load_session(good_session)
+    assert s.header["version"] == 2 and s.header["model"]["nq"] == s.qpos.shape[1]
+    assert np.isfinite(s.qpos).all()
+    replay = Replay.load(good_session)
+    assert not replay.warnings
+    np.testing.assert_array_equal(replay.frame(50).qpos, s.qpos[50])
+    # The same recording as version 1 wrote it: no qpos, no model in the header.
+    lines = good_session.read_text().splitlines()
+    head = json.loads(lines[0])
+    head["version"] = 1
+    del head["model"]
+    old = [json.dumps(head)]
+    for line in lines[1:]:
+        obj = json.loads(line)
+        obj.pop("q", None)
+        old.append(json.dumps(obj))
+    v1 = tmp_path / "v1.session.jsonl"
+    v1.write_text("\n".join(old) + "\n")
+    s1 = load_session(v1)
+    assert s1.qpos is None and len(s1) == len(s)
+    f = Replay.load(v1).frame(50)
+    # Built from the poses and legs: close to the recorded qpos, but for the wheel angles
+    # (not in version 1 files) and the legs (targets, not measured angles).
+    layout = World().layout
+    wheels = [a for pair in layout.wheels for a in pair]
+    legs = [a for four in layout.legs for a in four]
+    rest = np.setdiff1d(np.arange(len(f.qpos)), wheels + legs)
+    np.testing.assert_allclose(f.qpos[rest], s.qpos[50][rest], atol=1e-5)
+    np.testing.assert_allclose(f.qpos[legs], s.qpos[50][legs], atol=0.02)
+
+
 def test_idle_session_has_no_motion(tmp_path):
     ep = _episode(controller=IdleController())
     with Recorder(tmp_path / "idle.session.jsonl") as rec:
@@ -503,10 +535,10 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
     sessions = tmp_path / "sessions"
     sessions.mkdir()
     shutil.copy(good_session, sessions / "demo.session.jsonl")
-    runner = SimRunner(Path.from_file(STRAIGHT))
+    runner = SimRunner(TrackedPath.from_file(STRAIGHT))
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        scene = SceneView(server, PathDrawer())
+        scene = SceneView(server, PathDrawer(), runner.world.model)
         shown = []
 
         def show(snap):
@@ -522,7 +554,9 @@ def test_replay_panel_plays_a_session_into_the_scene(good_session, tmp_path):
         panel.seek(1.5)
         snap = shown[-1]
         assert snap.mode == "replay" and snap.time == pytest.approx(1.5)
-        np.testing.assert_allclose(snap.bases[0][:3], s.ego[74, :3])
+        np.testing.assert_allclose(snap.planar[0], s.ego[74, [0, 1, 5]])
+        ego = server.scene.get_handle_by_name("/ego/base_link")
+        np.testing.assert_allclose(ego.position, s.ego[74, :3], atol=1e-6)
         np.testing.assert_allclose(snap.planar[2], s.payload[74, [0, 1, 5]])
         assert snap.ground_friction == pytest.approx(0.6) and len(snap.bumps) == 1
         n = len(shown)

@@ -6,7 +6,7 @@ tests/test_runner.py. None of it needs a trained policy."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path as FsPath
+from pathlib import Path
 from types import SimpleNamespace
 
 import mujoco
@@ -15,16 +15,15 @@ import pytest
 import viser
 from viser import UploadedFile
 
-from app.paths import MAX_PATH_BYTES, Path
+from app.paths import MAX_PATH_BYTES, TrackedPath
 from app.ui.actions import UserError
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer, ground_point
-from app.ui.runner import JOINTS
 from app.ui.server import App, main
 from app.ui.wsclient import BackgroundClients
 from tests.support import FakeClock, advance_runner, run_until, wait_for
 
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def ev(cid, value=None):
@@ -37,7 +36,7 @@ def _app(tmp_path, **kw) -> App:
     paths_dir.mkdir()
     for name in ("straight_5m.csv", "lane_change.csv"):
         shutil.copy(ROOT / "paths" / name, paths_dir / name)
-    return App(Path.from_file(paths_dir / "straight_5m.csv"), port=0,
+    return App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
                policy_file=str(tmp_path / "missing.pt"), paths_dir=str(paths_dir),
                verbose=False, load_policy_async=False, **kw).start()
 
@@ -68,30 +67,6 @@ def connect(app, n_before: int) -> tuple[BackgroundClients, int]:
 
 
 # ------------------------------------------------------------------------------- scene
-def test_robot_view_matches_the_urdf_kinematics():
-    import yourdfpy
-
-    from app.ui.robot_view import RobotView
-
-    server = viser.ViserServer(port=0, verbose=False)
-    try:
-        view = RobotView(server, "/r", JOINTS)
-        q = np.array([0.7, -1.4, 2.0, 0.5, -1.0, -0.3])
-        view.update((1.0, 2.0, 0.4), (1.0, 0.0, 0.0, 0.0), q)
-        urdf = yourdfpy.URDF.load(str(ROOT / "assets/diablo/diablo.urdf"))
-        urdf.update_cfg(q)
-        for name in JOINTS:
-            j = urdf.joint_map[name]
-            T = urdf.get_transform(j.child, j.parent)
-            frame = view._joint_frames[name]
-            R = viser.transforms.SO3(frame.wxyz).as_matrix()
-            assert np.allclose(R, T[:3, :3], atol=1e-9), name
-            assert np.allclose(frame.position, T[:3, 3], atol=1e-9), name
-        assert np.allclose(view.frame.position, (1.0, 2.0, 0.4))
-    finally:
-        server.stop()
-
-
 def test_ground_point_and_drawer():
     assert ground_point((0, 0, 5), (0.6, 0.0, -0.8)) == pytest.approx((3.75, 0.0))
     assert ground_point((0, 0, 5), (0, 0, 1)) is None  # looking up
@@ -143,11 +118,11 @@ def test_second_client_sees_the_current_state_and_must_take_control(app):
         try:
             # It sees the world as it is now: the robots where they are, the settings.
             def near():
-                got = c2.stats[0].positions.get("/ego")
-                now = app.runner.snapshot.bases[0][:3]
+                got = c2.stats[0].positions.get("/ego/base_link")
+                now = app.runner.snapshot.planar[0]
                 return got is not None and np.hypot(got[0] - now[0], got[1] - now[1]) < 0.05
             wait_for(near, what="the late client to receive the ego's current pose")
-            assert app.runner.snapshot.bases[0][0] > 0.4
+            assert app.runner.snapshot.planar[0][0] > 0.4
             panel2 = app.panels[second]
             wait_for(lambda: panel2.ground_mu.value == pytest.approx(0.4),
                      what="its friction slider to show 0.4")
@@ -299,7 +274,7 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
         assert np.hypot(*(snap.payload_pos[:2] - p.points[0])) < 0.05
         target = a.save_path(cid, "../My Path!")
         assert target.name == "my_path.csv" and target.parent == a.paths_dir
-        assert Path.from_file(target).points == pytest.approx(p.points)
+        assert TrackedPath.from_file(target).points == pytest.approx(p.points)
         with pytest.raises(UserError, match="exists"):
             a.save_path(cid, "my path")
         with pytest.raises(UserError):
@@ -319,7 +294,10 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
         panel.bump_dd.value = panel.bump_dd.options[0]
         panel._guard(panel._on_bump_remove)(ev(cid, "Remove"))
         assert set(app.runner.world.bumps) == {bid2}
-        wait_for(lambda: app.server.scene.get_handle_by_name(f"/bumps/{bid}") is None)
+        shown = app.server.scene.get_handle_by_name(f"/bump{bid2}")
+        wait_for(lambda: not app.server.scene.get_handle_by_name(f"/bump{bid}").visible,
+                 what="the removed bump to disappear")
+        assert shown.visible
         panel._guard(panel._on_bump_remove)(ev(cid, "Clear all"))
         assert not app.runner.world.bumps
         # Payload presets and a custom one, through the panel.
@@ -417,7 +395,7 @@ def test_drag_handle_drives_payload_drag_pushes_camera_follows(clocked_app):
     try:
         a = app.actions
         a.set_mode(cid, "manual")
-        e = runner.snapshot.bases[0]
+        e = runner.snapshot.planar[0]
         grab = (e[0], e[1], 0.75)
 
         def drag(phase, dx=0.0, dy=0.0, who=cid):
@@ -484,12 +462,13 @@ def test_scene_puts_every_link_where_mujoco_has_it(runner):
     runner.pause().result(5)
     server = viser.ViserServer(port=0, verbose=False)
     try:
-        view = SceneView(server, PathDrawer())
+        view = SceneView(server, PathDrawer(), runner.world.model)
         snap = runner.snapshot
         assert view.sync(snap, runner.trail())
         d, m = runner.world.data, runner.world.model
         # mj_step leaves xpos one physics step behind qpos: recompute (on the physics thread).
         runner.call(lambda r: mujoco.mj_kinematics(r.world.model, r.world.data))
+        assert np.array_equal(snap.qpos, d.qpos)
 
         def world_pose(name: str) -> np.ndarray:
             T = np.eye(4)
@@ -528,7 +507,7 @@ def test_a_failing_controller_pauses_the_run_instead_of_killing_it(runner):
 
     def install(r):
         r.controllers["idle"] = Broken()
-        r._set_mode("idle")
+        r.switch_mode("idle")
 
     runner.call(install)
     runner.play().result(5)
@@ -556,13 +535,78 @@ def test_another_source_can_take_over_the_scene(app):
 
     app.pause_live_scene()
     ui_passes(2, "a UI pass after the pause")  # one that began before it has finished
-    frozen = replace(app.runner.snapshot, seq=10**9, mode="replay",
-                     bases=app.runner.snapshot.bases + [[0, 3.0, 0, 0, 0], [0, 3.0, 0, 0, 0]])
+    live = app.runner.snapshot
+    qpos = live.qpos.copy()
+    for a in app.runner.world.layout.base:
+        qpos[a + 1] += 3.0  # both robots 3 m to the left
+    frozen = replace(live, seq=10**9, mode="replay", qpos=qpos)
     app.show_snapshot(frozen)
-    ego = app.server.scene.get_handle_by_name("/ego")
-    assert ego.position[1] == pytest.approx(frozen.bases[0][1])
+    ego = app.server.scene.get_handle_by_name("/ego/base_link")
+    y = qpos[app.runner.world.layout.base[0] + 1]
+    assert ego.position[1] == pytest.approx(y)
     ui_passes(5, "UI passes while the live run goes on")
-    assert ego.position[1] == pytest.approx(frozen.bases[0][1])  # the live scene held off
+    assert ego.position[1] == pytest.approx(y)  # the live scene held off
     app.resume_live_scene()
-    wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.bases[0][1]) < 0.05,
+    wait_for(lambda: abs(ego.position[1] - app.runner.snapshot.planar[0][1]) < 0.05,
              what="the live scene to come back")
+
+
+def test_declared_controls_make_check_and_sync_their_widgets(app):
+    """Each slider and checkbox of app/ui/controls.py: its widget has the spec's label and
+    the limit's range; what a browser sends goes through the spec (a value that is not a
+    number is refused and the widget put back); the widget shows the shared value."""
+    from app.limits import LIMITS
+    from app.ui.controls import SLIDERS, TOGGLES
+
+    c1, cid = connect(app, 0)
+    try:
+        panel = app.panels[cid]
+        notes = []
+        panel.notify = lambda title, body, color="red": notes.append(title)
+        for spec in SLIDERS.values():
+            handle = getattr(panel, spec.name)
+            lo, hi, step, _ = LIMITS[spec.limit].shown
+            assert handle.label == spec.label
+            assert (handle.min, handle.max, handle.step) == pytest.approx((lo, hi, step))
+            (callback,) = handle._impl.update_cb
+            shown = spec.shown(panel, app.runner.snapshot)
+            handle.value = hi  # as if the browser sent "not a number"
+            callback(ev(cid, "not a number"))
+            assert notes[-1] == "Not done", spec.name
+            wait_for(lambda h=handle, v=shown: h.value == pytest.approx(v),
+                     what=f"{spec.name} to be put back")
+            callback(ev(cid, hi))  # a good value reaches the simulation and shows
+            wait_for(lambda s=spec, h=handle: h.value == pytest.approx(
+                s.shown(panel, app.runner.snapshot)), what=f"{spec.name} to follow")
+        assert app.runner.snapshot.speed == 4.0 and app.runner.snapshot.ground_friction == 2.0
+        assert app.actions.bump_height == pytest.approx(0.05)
+        (toggle,) = panel.noise._impl.update_cb
+        toggle(ev(cid, True))
+        assert app.runner.snapshot.noise and TOGGLES["noise"].shown(panel, app.runner.snapshot)
+        # A watcher's widget sends nothing: the one access check refuses it.
+        c2, other = connect(app, 1)
+        try:
+            (callback,) = app.panels[other].ground_mu._impl.update_cb
+            callback(ev(other, 0.3))
+            assert app.runner.snapshot.ground_friction == 2.0
+        finally:
+            c2.stop()
+    finally:
+        c1.stop()
+
+
+def test_every_action_that_changes_something_checks_the_control_lock():
+    import inspect
+
+    from app.ui.actions import Actions
+
+    lock = ControlLock()
+    lock.connect(1)
+    actions = Actions(SimpleNamespace(), lock, PathDrawer())
+    free = {"take_control", "drop_drafts", "client_left", "release", "push_move", "push_end",
+            "list_paths"}  # no lock needed (or is_owner inside: a drag may outlive control)
+    for name, fn in inspect.getmembers(Actions, inspect.isfunction):
+        if name.startswith("_") or name in free:
+            continue
+        with pytest.raises(NotInControl):
+            fn(actions, 2, *([None] * (len(inspect.signature(fn).parameters) - 2)))

@@ -42,7 +42,7 @@ from app.task import (
     sanitize_action,
 )
 
-GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths.py", "paths/gradual_sine.csv"))
+GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths/__init__.py", "paths/gradual_sine.csv"))
 TERM_NAMES = ("track", "speed", "smooth", "positive", "penalty_bad_distance",
               "penalty_dropped", "penalty_off_path", "before_clip", "total")
 CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics")
@@ -91,7 +91,7 @@ class WorldBatch:
         self.n = len(self.ids)
         self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward)
-        self.path_objs = [P.Path(pts, name) for name, pts in config.paths]
+        self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # Worlds that share a path share one batched PathTask (paths without worlds: none).
         groups = [(k, np.flatnonzero(self.path_of == k)) for k in range(len(self.path_objs))]
@@ -118,9 +118,7 @@ class WorldBatch:
         c, rng = self.config, self.rng
         path = self.path_objs[self.path_of[i]]
         s0 = rng.uniform(0.0, max(0.0, path.length - c.end_margin))
-        x, y = path.point_at(s0)
-        k = min(int(np.searchsorted(path.s, s0)), len(path) - 1)
-        yaw = path.tangent_yaw[k]
+        x, y, yaw = path.pose_at(s0)
         lat = rng.uniform(-c.lateral_offset, c.lateral_offset)
         x, y = x - math.sin(yaw) * lat, y + math.cos(yaw) * lat
         base = (1.75, 0.14, 0.06) if rng.random() >= c.s2_fraction else (1.0, 0.08, 0.2)

@@ -10,7 +10,7 @@ keep the robots' state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -20,13 +20,11 @@ from app.limits import LIMITS, WORLD_RADIUS
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
-from app.sim.lowlevel import (
-    LowLevelConfig,
-    RobotFirmware,
-    leg_joint_targets,
-    measured_leg_length,
-    validate_leg_length,
-)
+from app.sim.config import SimConfig, _check_friction, _float_list, resolve_height
+from app.sim.layout import QposLayout
+from app.sim.lowlevel import LowLevelConfig, RobotFirmware, leg_joint_targets, measured_leg_length
+from app.sim.spring import Spring
+from app.sim.state import Bump, StepInfo, WorldState, _quat_to_rpy
 
 CONTROL_DT = 0.02
 DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
@@ -36,126 +34,6 @@ ROBOTS = scene.ROBOTS
 _LIMITS = ACTION_LIMITS.tolist()
 _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
               int(mujoco.mjtWarning.mjWARN_BADQVEL)]
-
-
-def _float_list(value, n: int, name: str) -> list[float]:
-    """``n`` finite floats from a sequence or array, or a ValueError naming ``name``."""
-    try:
-        out = [float(v) for v in (value.ravel().tolist() if isinstance(value, np.ndarray)
-                                  else value)]
-    except (TypeError, ValueError):
-        out = []
-    if len(out) != n or not all(math.isfinite(v) for v in out):
-        raise ValueError(f"{name}: need {n} finite numbers, got {value!r}")
-    return out
-
-
-def _check_friction(value: float, name: str) -> float:
-    lo, hi = LIMITS[name].physical
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name}: friction must be in {lo:g}..{hi:g}, got {value!r}")
-    return float(value)
-
-
-def resolve_height(value: float | str, name: str = "height") -> float:
-    if isinstance(value, str):
-        try:
-            return D.LEG_HEIGHTS[value]
-        except KeyError:
-            raise ValueError(f"{name}: expected 'max', 'mid' or metres, got {value!r}") from None
-    return validate_leg_length(value, name)
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything a reset needs. Start offsets are in the start frame (x along the path)."""
-
-    payload: str = "S1"
-    payload_size: tuple[float, float, float] | None = None  # overrides the named payload
-    payload_mass: float | None = None
-    payload_friction: float = scene.PAYLOAD_FRICTION
-    ground_friction: float = scene.GROUND_FRICTION
-    height: float | str = "max"
-    follower_height: float | str | None = None  # None: same as the ego
-    spacing: float = 0.55
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # payload centre x, y, yaw
-    ego_offset: tuple[float, float] = (0.0, 0.0)
-    follower_offset: tuple[float, float] = (0.0, 0.0)
-    actuator_delay: float = 0.0  # s, 0..0.02
-    roll_levelling: bool = True
-    dynamics: str = "paper"
-    seed: int = 0
-
-    def payload_spec(self) -> PayloadSpec:
-        base = scene.payload_spec(self.payload)
-        size = tuple(self.payload_size) if self.payload_size is not None else base.size
-        mass = self.payload_mass if self.payload_mass is not None else base.mass
-        name = base.name if (size, mass) == (base.size, base.mass) else "custom"
-        return PayloadSpec(size=size, mass=mass, name=name)
-
-    def validate(self) -> SimConfig:
-        self.payload_spec()
-        _check_friction(self.payload_friction, "payload_friction")
-        _check_friction(self.ground_friction, "ground_friction")
-        resolve_height(self.height, "height")
-        if self.follower_height is not None:
-            resolve_height(self.follower_height, "follower_height")
-        if not (math.isfinite(self.spacing) and 0.5 < self.spacing < 1.75):
-            raise ValueError(f"spacing: must be in (0.5, 1.75) m, got {self.spacing!r}")
-        for name in ("start", "ego_offset", "follower_offset"):
-            if not all(math.isfinite(v) for v in getattr(self, name)):
-                raise ValueError(f"{name}: must be finite numbers, got {getattr(self, name)}")
-        if not (math.isfinite(self.actuator_delay) and 0.0 <= self.actuator_delay <= 0.02):
-            raise ValueError(f"actuator_delay: must be in 0..0.02 s, got {self.actuator_delay!r}")
-        if self.dynamics != "paper":
-            raise ValueError(f"dynamics: only 'paper' (pitch locked) is modelled, "
-                             f"got {self.dynamics!r}")
-        return self
-
-
-@dataclass
-class Bump:
-    x: float
-    y: float
-    yaw: float
-    height: float
-    length: float
-
-
-@dataclass
-class WorldState:
-    """A snapshot; poses are (x, y, z, roll, pitch, yaw) in the world frame."""
-
-    time: float
-    ego: np.ndarray
-    follower: np.ndarray
-    payload: np.ndarray
-    wheel_speeds: np.ndarray  # (2 robots, left/right) rad/s
-    leg_lengths: np.ndarray  # (2 robots, left/right) m
-    body_twists: np.ndarray  # executed (v, w) per robot, as commanded to the firmware
-    dropped_lateral: float  # follower lateral velocity the action asked for but cannot do
-    payload_on: dict[str, bool]
-    dropped: bool
-
-    def planar(self, name: str) -> np.ndarray:
-        p = getattr(self, name)
-        return np.array([p[0], p[1], p[5]])
-
-
-@dataclass
-class StepInfo:
-    ego_twist: tuple[float, float]
-    follower_twist: tuple[float, float]
-    dropped_lateral: float
-    physics_error: str | None = None
-
-
-def _quat_to_rpy(q) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 class World:
@@ -170,14 +48,11 @@ class World:
         m = self.model
         self.lowlevel_config = lowlevel or LowLevelConfig()
         self.firmware = [RobotFirmware(self.lowlevel_config, CONTROL_DT) for _ in ROBOTS]
-        self._base_qadr = np.array(
-            [m.jnt_qposadr[m.joint(f"{r}/x").id] for r in ROBOTS])  # x y z yaw roll
-        self._leg_qadr = np.array([[m.jnt_qposadr[m.joint(f"{r}/{j}_{s}").id]
-                                    for s in ("left", "right") for j in ("hip", "knee")]
-                                   for r in ROBOTS])
-        self._wheel_dadr = np.array([[m.jnt_dofadr[m.joint(f"{r}/wheel_{s}").id]
-                                      for s in ("left", "right")] for r in ROBOTS])
-        self._payload_qadr = m.jnt_qposadr[m.joint("payload").id]
+        self.layout = QposLayout.of(m)
+        self._base_qadr = np.array(self.layout.base)  # x y z yaw roll
+        self._leg_qadr = np.array(self.layout.legs)
+        self._wheel_dadr = np.array(self.layout.wheel_dofs)
+        self._payload_qadr = self.layout.payload
         self._payload_body = m.body("payload").id
         self._payload_geom = m.geom("payload").id
         self._ground_geoms = [m.geom("ground").id] + [m.geom(f"bump{i}").id
@@ -185,7 +60,7 @@ class World:
         self._robot_geoms = {r: [m.geom(f"{r}/{g}").id for g in ("torso", "bar_front",
                                                                    "bar_rear")]
                              for r in ROBOTS}
-        # Actuator order per robot: hip_l, knee_l, wheel_l, hip_r, knee_r, wheel_r.
+        # Actuators per robot: legs hip_l, knee_l, hip_r, knee_r; wheels left, right.
         self._leg_act = np.array([[m.actuator(f"{r}/{j}_{s}").id for s in ("left", "right")
                                    for j in ("hip", "knee")] for r in ROBOTS])
         self._wheel_act = np.array([[m.actuator(f"{r}/wheel_{s}").id
@@ -202,6 +77,7 @@ class World:
         self._twists = np.zeros((2, 2))
         self._dropped_lateral = 0.0
         self._state: WorldState | None = None
+        self.spring: Spring | None = None  # the mouse spring, while a body is grabbed
         self.rng = np.random.default_rng(self.config.seed)
         self.reset(self.config)
 
@@ -213,6 +89,7 @@ class World:
         if seed is not None:
             config = replace(config, seed=seed)
         config.validate()
+        self.spring = None  # mj_resetData clears its force
         if config.spacing != self.config.spacing:
             self.model = scene.build_model(config.payload_spec(), config.spacing)
             self.data = mujoco.MjData(self.model)
@@ -235,28 +112,7 @@ class World:
                        if config.follower_height is not None else heights[0])
         for fw, h in zip(self.firmware, heights, strict=True):
             fw.reset(h)
-        sx, sy, syaw = config.start
-        half = config.spacing / 2
-        offsets = [(half + config.ego_offset[0], config.ego_offset[1]),
-                   (-half + config.follower_offset[0], config.follower_offset[1])]
-        poses = geometry.compose(np.array([sx, sy, syaw]),
-                                 np.array([[ox, oy, 0.0] for ox, oy in offsets]))
-        for r in range(2):
-            a = self._base_qadr[r]
-            d.qpos[a:a + 5] = [poses[r, 0], poses[r, 1], D.hip_height(heights[r]), syaw, 0.0]
-            j1, j2 = leg_joint_targets(heights[r])
-            d.qpos[self._leg_qadr[r]] = [j1, j2, j1, j2]
-        # Payload centred between the robots, resting on the bar tops.
-        spec = self._payload
-        pz = [D.hip_height(h) + D.BAR_TOP_Z for h in heights]
-        pitch = math.atan2(pz[1] - pz[0], config.spacing)
-        centre = 0.5 * (poses[0, :2] + poses[1, :2])
-        pyaw = math.atan2(poses[0, 1] - poses[1, 1], poses[0, 0] - poses[1, 0])
-        a = self._payload_qadr
-        d.qpos[a:a + 3] = [centre[0], centre[1], 0.5 * sum(pz) + spec.size[2] / 2 + 1e-3]
-        q = np.zeros(4)
-        mujoco.mju_euler2Quat(q, [0.0, pitch, pyaw], "xyz")
-        d.qpos[a + 3:a + 7] = q
+        self._place_pair(config, heights)
         self._write_ctrl((0.0, 0.0), (0.0, 0.0), set_prev=True)
         mujoco.mj_forward(m, d)
         self._twists[:] = 0.0
@@ -266,6 +122,32 @@ class World:
         d.time = 0.0
         self._state = None
         return self.state()
+
+    def _place_pair(self, config: SimConfig, heights: list[float]) -> None:
+        """qpos of the robots at the start (legs at ``heights``) and of the payload centred
+        between them, resting on the bar tops."""
+        q = self.data.qpos
+        sx, sy, syaw = config.start
+        half = config.spacing / 2
+        offsets = [(half + config.ego_offset[0], config.ego_offset[1]),
+                   (-half + config.follower_offset[0], config.follower_offset[1])]
+        poses = geometry.compose(np.array([sx, sy, syaw]),
+                                 np.array([[ox, oy, 0.0] for ox, oy in offsets]))
+        for r in range(2):
+            a = self._base_qadr[r]
+            q[a:a + 5] = [poses[r, 0], poses[r, 1], D.hip_height(heights[r]), syaw, 0.0]
+            j1, j2 = leg_joint_targets(heights[r])
+            q[self._leg_qadr[r]] = [j1, j2, j1, j2]
+        spec = self._payload
+        pz = [D.hip_height(h) + D.BAR_TOP_Z for h in heights]
+        pitch = math.atan2(pz[1] - pz[0], config.spacing)
+        centre = 0.5 * (poses[0, :2] + poses[1, :2])
+        pyaw = math.atan2(poses[0, 1] - poses[1, 1], poses[0, 0] - poses[1, 0])
+        a = self._payload_qadr
+        q[a:a + 3] = [centre[0], centre[1], 0.5 * sum(pz) + spec.size[2] / 2 + 1e-3]
+        quat = np.zeros(4)
+        mujoco.mju_euler2Quat(quat, [0.0, pitch, pyaw], "xyz")
+        q[a + 3:a + 7] = quat
 
     # ----------------------------------------------------------------------- stepping
     def step(self, command=None, *, ego_twist=None, follower_twist=None,
@@ -308,6 +190,8 @@ class World:
             lateral = 0.0
         self._dropped_lateral = lateral
         self._write_ctrl(v, w)
+        if self.spring is not None:
+            self.spring.apply(self.model, self.data)
         return lateral
 
     @staticmethod
@@ -408,7 +292,8 @@ class World:
                 on[r] = bool(np.isin(other, self._robot_geoms[r]).any())
             ground = bool(np.isin(other, self._ground_geoms).any())
         self._state = WorldState(
-            time=float(d.time), ego=robots[0], follower=robots[1], payload=payload,
+            time=float(d.time), qpos=q.copy(), ego=robots[0], follower=robots[1],
+            payload=payload,
             wheel_speeds=d.qvel[self._wheel_dadr].copy(), leg_lengths=lengths,
             body_twists=self._twists.copy(), dropped_lateral=self._dropped_lateral,
             payload_on=on, dropped=bool(payload[2] < DROP_Z or ground))
@@ -470,8 +355,19 @@ class World:
         for r in {"ego": [0], "follower": [1], "both": [0, 1]}[robot]:
             self.firmware[r].leg_target = h
 
-    def set_roll_levelling(self, on: bool) -> None:
-        self.lowlevel_config.roll_levelling = bool(on)
+    def grab(self, body: str, point) -> None:
+        """Grab ``body`` (payload, ego, follower) at world ``point`` with the mouse spring;
+        it pulls from the next step on, towards the target :meth:`pull` sets."""
+        self.spring = Spring.grab(self.model, self.data, body, point)
+
+    def pull(self, target) -> None:
+        if self.spring is not None:
+            self.spring.target = np.asarray(_float_list(target, 3, "target"))
+
+    def release(self) -> None:
+        """Let go of the spring: no applied force from now on."""
+        self.spring = None
+        self.data.xfrc_applied[:] = 0.0
 
     def add_bump(self, x: float, y: float, yaw: float = 0.0, height: float = 0.03,
                  length: float = 1.0) -> int:
@@ -504,8 +400,7 @@ class World:
         m.geom_rbound[g] = math.hypot(scene.BUMP_RADIUS, b.length / 2)
         m.geom_aabb[g, 3:] = [scene.BUMP_RADIUS, scene.BUMP_RADIUS, b.length / 2]
         mid = self._bump_mocap[i]
-        d.mocap_pos[mid] = [b.x, b.y, b.height - scene.BUMP_RADIUS]
-        d.mocap_quat[mid] = [math.cos(b.yaw / 2), 0, 0, math.sin(b.yaw / 2)]
+        d.mocap_pos[mid], d.mocap_quat[mid] = scene.bump_mocap_pose(b.x, b.y, b.yaw, b.height)
         self._state = None
 
     def remove_bump(self, bump_id: int) -> None:

@@ -13,7 +13,8 @@ Wiring, in the app (one panel per client, or one shared)::
 The panel lists ``*.session.jsonl`` files, opens one with :class:`~app.session.replay.Replay`,
 plays it (0.25x-4x) or scrubs it with a timeline slider, and turns each frame into a
 :class:`~app.ui.runner.Snapshot` (:func:`snapshot_from_frame`: the live snapshot with the
-recorded poses, legs, wheels, errors, path, bumps and frictions) that it hands to ``show``.
+recorded qpos, errors, path, bumps and frictions) that it hands to ``show``, which draws it
+through the same scene code as the live simulation.
 While a replay is open the app should stop syncing live snapshots (``on_open`` /
 ``on_close``). The download buttons export the selected session as MCAP, ROS 1 bag or CSV
 and send the file to the browser; a session still being recorded is refused with a message.
@@ -32,17 +33,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from pathlib import Path as FsPath
+from pathlib import Path
 
 import numpy as np
 
 from app.limits import SESSION_MAX_BYTES_UI, choose
-from app.model import dimensions as D
-from app.paths import Path
+from app.paths import TrackedPath
 from app.safefiles import check_input
-from app.session.messages import quaternion
 from app.session.replay import Replay
-from app.sim.lowlevel import leg_joint_targets
 from app.ui.text import md
 
 PLAY_HZ = 25.0
@@ -54,34 +52,21 @@ SESSION_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,120}\.session\.jsonl$")
 REPLAY_PATH_VERSION = -1_000_000  # negative versions never collide with the live runner's
 
 
-def wheel_angles(replay: Replay) -> np.ndarray:
-    """(N, 2 robots, 2 wheels) wheel angles integrated from the executed twists."""
-    s = replay.session
-    dt = 1.0 / replay.rate_hz
-    out = np.zeros((len(s), 2, 2))
-    for r, tw in enumerate((s.exec_ego, s.exec_follower)):
-        tw = np.nan_to_num(tw)
-        half = 0.5 * D.TRACK_WIDTH * tw[:, 1]
-        out[:, r, 0] = np.cumsum((tw[:, 0] - half) / D.WHEEL_RADIUS * dt)
-        out[:, r, 1] = np.cumsum((tw[:, 0] + half) / D.WHEEL_RADIUS * dt)
-    return out
-
-
 class FrameCache:
-    """Per-replay data that :func:`snapshot_from_frame` needs (wheel angles, Path objects)."""
+    """Per-replay data that :func:`snapshot_from_frame` needs (TrackedPath objects)."""
 
     def __init__(self, replay: Replay):
         self.replay = replay
-        self.wheels = wheel_angles(replay)
-        self._paths: dict[int, tuple[Path, int]] = {}
+        self._paths: dict[int, tuple[TrackedPath, int]] = {}
 
-    def path_at(self, t: float, fallback: Path) -> tuple[Path, int]:
+    def path_at(self, t: float, fallback: TrackedPath) -> tuple[TrackedPath, int]:
         pts = self.replay.path_at(t)
         if pts is None or len(pts) < 2:
             return fallback, REPLAY_PATH_VERSION
         key = id(pts)
         if key not in self._paths:
-            self._paths[key] = (Path(pts, "replay"), REPLAY_PATH_VERSION - len(self._paths) - 1)
+            version = REPLAY_PATH_VERSION - len(self._paths) - 1
+            self._paths[key] = (TrackedPath(pts, "replay"), version)
         return self._paths[key]
 
 
@@ -90,13 +75,6 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
     replay = cache.replay
     f = replay.frame(index)
     scene = replay.scene_at(f.t)
-    joints = np.zeros((2, 6))
-    for r, leg in enumerate(f.leg):
-        j1, j2 = leg_joint_targets(float(leg) if np.isfinite(leg) else D.LEG_MAX)
-        wl, wr = cache.wheels[index, r]
-        joints[r] = [j1, j2, wl, j1, j2, wr]
-    bases = np.array([[p[0], p[1], p[2], p[5], p[3]] for p in (f.ego, f.follower)])
-    q = quaternion(*f.payload[3:6])
     path, version = cache.path_at(f.t, template.path)
     size = scene["payload_size"] or template.payload_size
     bumps = tuple((b.get("id", i), b["x"], b["y"], b["yaw"], b["height"], b["length"])
@@ -104,9 +82,7 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
     progress = f.progress if np.isfinite(f.progress) else 0.0
     return replace(
         template, seq=seq, time=f.t, steps=index + 1, running=False, mode="replay",
-        pause_reason="replay", bases=bases, joints=joints,
-        payload_pos=np.array(f.payload[:3]), payload_wxyz=np.array([q["w"], q["x"], q["y"],
-                                                                    q["z"]]),
+        pause_reason="replay", qpos=f.qpos, payload_pos=np.array(f.payload[:3]),
         payload_size=tuple(size), planar=np.array([[p[0], p[1], p[5]] for p in
                                                    (f.ego, f.follower, f.payload)]),
         command=np.array(f.action), ego_twist=tuple(f.cmd_ego),
@@ -124,13 +100,13 @@ def snapshot_from_frame(cache: FrameCache, index: int, template, seq: int):
 class ReplayPanel:
     """Open, play, scrub and export recorded sessions."""
 
-    def __init__(self, gui, *, sessions_dir: str | FsPath, template: Callable[[], object],
+    def __init__(self, gui, *, sessions_dir: str | Path, template: Callable[[], object],
                  show: Callable[[object], None], on_open: Callable[[], None] | None = None,
                  on_close: Callable[[], None] | None = None,
                  may_download: Callable[[], None] | None = None,
                  limit: int = SESSION_MAX_BYTES_UI):
         self.gui = gui
-        self.dir = FsPath(sessions_dir)
+        self.dir = Path(sessions_dir)
         self.may_download = may_download or (lambda: None)  # raises to refuse
         self.limit = int(limit)
         self.template = template
@@ -183,7 +159,7 @@ class ReplayPanel:
         except (OSError, ValueError) as exc:
             self.status.content = f"**Not done:** {md(str(exc).replace(str(self.dir), ''))}"
 
-    def _selected(self) -> FsPath:
+    def _selected(self) -> Path:
         """The selected session, if it is one the server lists (the browser can send any
         value for a dropdown), a regular file within the size limit."""
         name = self.file_dd.value
@@ -193,7 +169,7 @@ class ReplayPanel:
         return check_input(self.dir / name, self.limit)
 
     # ---------------------------------------------------------------------- replay
-    def open(self, file: str | FsPath) -> Replay:
+    def open(self, file: str | Path) -> Replay:
         replay = Replay.load(file, self.limit)
         if len(replay) == 0:
             raise ValueError(f"{file}: the session has no frames")
@@ -205,7 +181,7 @@ class ReplayPanel:
                                                               replay.start + 0.02)
         self.slider.disabled = False
         warn = f" ({replay.warnings[0]})" if replay.warnings else ""
-        self.status.content = (f"**{md(FsPath(file).name)}**: {replay.duration:.1f} s, "
+        self.status.content = (f"**{md(Path(file).name)}**: {replay.duration:.1f} s, "
                                f"{len(replay)} frames{md(warn)}")
         self.seek(self.t)
         return replay
