@@ -16,7 +16,7 @@ APP = ROOT / "app"
 MAX_MODULE_LINES = 450
 MAX_FUNCTION_LINES = 60
 # The training code's own long functions (its owner shrinks them separately); nothing else.
-KNOWN_LONG = {"app/rl/train.py:train", "app/rl/train.py:main", "app/rl/ship.py:main"}
+KNOWN_LONG: set[str] = set()
 
 
 def _modules() -> dict[str, Path]:

@@ -69,48 +69,25 @@ def plot_curve(runs: dict[str, list[dict]], out: Path, shipped: tuple[str, int] 
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
-    p.add_argument("run", help="training run folder (runs/...)")
-    p.add_argument("--export", required=True, help="export folder in the run (export_N)")
-    p.add_argument("--out", default=str(ROOT / "policies"), help="folder to ship into")
-    p.add_argument("--skip-table", action="store_true")
-    p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
-    p.add_argument("--selection", default="", help="how the checkpoint was chosen")
-    p.add_argument("--command", default="", help="the training command (for the card)")
-    args = p.parse_args(argv)
-    run, out = Path(args.run), Path(args.out)
-    export = run / args.export
-    iteration = int(args.export.split("_")[1])
-    out.mkdir(parents=True, exist_ok=True)
-    for name in ("policy.pt", "policy.onnx"):
-        shutil.copy(export / name, out / name)
-    shutil.copy(run / f"model_{iteration}.pt", out / "checkpoint.pt")
-    lay = json.loads((export / "layout.json").read_text())
-    rows = read_curve(run)
-    upto = [r for r in rows if r["iteration"] <= iteration]
-    plot_curve({run.name: rows}, out / "training_curve.png", (run.name, iteration))
-    (out / "training_curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    config = json.loads((run / "config.json").read_text())
-    validation = None
-    if args.validation:
-        for line in Path(args.validation).read_text().splitlines():
-            v = json.loads(line)
-            if Path(v["policy"]).parent.name == args.export:
-                validation = {k: v[k] for k in v if k != "results"}
-                validation["per_episode"] = [
-                    {k: r[k] for k in ("path", "payload", "height", "cte_rmse", "he_rmse",
-                                       "cte_max", "completed", "dropped", "sim_time_s")}
-                    for r in v["results"]]
-    results = {}
-    if not args.skip_table:
-        from app.evaluate import table_main
+def read_validation(file: Path, export: str) -> dict | None:
+    """The validation summary (app.rl.validate) of ``export``, with its episodes."""
+    for line in file.read_text().splitlines():
+        v = json.loads(line)
+        if Path(v["policy"]).parent.name == export:
+            out = {k: v[k] for k in v if k != "results"}
+            out["per_episode"] = [
+                {k: r[k] for k in ("path", "payload", "height", "cte_rmse", "he_rmse",
+                                   "cte_max", "completed", "dropped", "sim_time_s")}
+                for r in v["results"]]
+            return out
+    return None
 
-        table_main(["--controller", "policy", "--policy", str(out / "policy.pt"),
-                    "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
-        results = json.loads((out / "table_policy.json").read_text())["results"]
+
+def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
+               args: argparse.Namespace, validation: dict | None, results: list) -> dict:
     from app.rl.train import git_commit
 
+    upto = [r for r in rows if r["iteration"] <= iteration]
     last = upto[-1] if upto else {}
     card = {
         "name": f"diablo-pair PPO ({lay['name']} layout)",
@@ -140,6 +117,47 @@ def main(argv: list[str] | None = None) -> int:
         "git_commit": git_commit(),
         "results": results,
     }
+    return card
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
+    p.add_argument("run", help="training run folder (runs/...)")
+    p.add_argument("--export", required=True, help="export folder in the run (export_N)")
+    p.add_argument("--out", default=str(ROOT / "policies"), help="folder to ship into")
+    p.add_argument("--skip-table", action="store_true")
+    p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
+    p.add_argument("--selection", default="", help="how the checkpoint was chosen")
+    p.add_argument("--command", default="", help="the training command (for the card)")
+    p.add_argument("--previous", help="the run this one resumed (its curve comes first)")
+    args = p.parse_args(argv)
+    run, out = Path(args.run), Path(args.out)
+    export = run / args.export
+    iteration = int(args.export.split("_")[1])
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("policy.pt", "policy.onnx"):
+        shutil.copy(export / name, out / name)
+    shutil.copy(run / f"model_{iteration}.pt", out / "checkpoint.pt")
+    lay = json.loads((export / "layout.json").read_text())
+    rows = read_curve(run)
+    if args.previous:
+        first = rows[0]["iteration"]
+        before = [r for r in read_curve(Path(args.previous)) if r["iteration"] < first]
+        offset = before[-1]["wall_s"] if before else 0.0
+        rows = before + [{**r, "wall_s": r["wall_s"] + offset} for r in rows]
+    plot_curve({run.name: rows}, out / "training_curve.png", (run.name, iteration))
+    (out / "training_curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    config = json.loads((run / "config.json").read_text())
+    validation = read_validation(Path(args.validation), args.export) if args.validation \
+        else None
+    results = []
+    if not args.skip_table:
+        from app.evaluate import table_main
+
+        table_main(["--controller", "policy", "--policy", str(out / "policy.pt"),
+                    "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
+        results = json.loads((out / "table_policy.json").read_text())["results"]
+    card = build_card(lay, config, rows, iteration, args, validation, results)
     (out / "policy.json").write_text(json.dumps(card, indent=1))
     print(f"shipped {export} -> {out}", file=sys.stderr)
     return 0

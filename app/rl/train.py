@@ -93,7 +93,8 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     warm_start: bool = False  # behaviour-clone the reactive teacher first (imitation.py)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
-    critic_warmup: int = 0  # PPO iterations with the actor frozen (after a warm start)
+    critic_warmup: int = 0  # PPO iterations with the actor frozen; the CLI's default is 30
+    # with --warm-start (no warm start: nothing to warm up)
     max_minutes: float | None = None  # stop (cleanly: checkpoint, export) after this wall time
 
 
@@ -172,11 +173,63 @@ def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig) -> None:
     torch.save({**alg.save(), "iter": it, "config": config_dict(config)}, file)
 
 
+def rollout(alg: PPO, venv: RslVecEnv, obs: TensorDict, steps: int
+            ) -> tuple[TensorDict, np.ndarray]:
+    """Collect ``steps`` transitions per env into PPO's storage and compute the returns;
+    gives the last observation and the records of the episodes that ended."""
+    ended = []
+    with torch.inference_mode():
+        for _ in range(steps):
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = venv.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+            ended.append(venv.ended)
+        alg.compute_returns(obs)
+    return obs, np.concatenate(ended)
+
+
+class RunLog:
+    """curve.jsonl, TensorBoard and the progress bar of one training run."""
+
+    def __init__(self, log_dir: Path, iterations: int, progress: bool):
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        self.file = log_dir / "curve.jsonl"
+        self.writer = SummaryWriter(str(log_dir))
+        self.bar = tqdm(total=iterations, desc="train", file=sys.stderr, disable=not progress)
+
+    def add(self, row: dict) -> None:
+        with open(self.file, "a") as f:
+            f.write(json.dumps(row) + "\n")
+        it = row["iteration"]
+        for k, v in row.items():
+            if isinstance(v, float | int) and k != "iteration":
+                self.writer.add_scalar(k, v, it)
+        for j, v in enumerate(row["action_std"]):
+            self.writer.add_scalar(f"action_std/{j}", v, it)
+        self.bar.set_postfix(ret=f"{row.get('mean_return', float('nan')):.1f}",
+                             ok=f"{row.get('rate_success', float('nan')):.2f}")
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+        self.writer.close()
+
+
+def _start(alg: PPO, config: TrainConfig, log_dir: Path, resume: Path | None) -> int:
+    """Load a checkpoint (its next iteration is returned) or warm-start, or neither."""
+    if resume is not None:
+        loaded = torch.load(str(resume), weights_only=False, map_location="cpu")
+        alg.load(loaded, None, True)
+        return int(loaded["iter"]) + 1
+    if config.warm_start:
+        _warm_start(alg, config, log_dir)
+    return 0
+
+
 def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
           progress: bool = True) -> dict:
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
-
     seed_everything(config.seed)
     # One thread: the update is small, and with more torch threads than free cores (the
     # workers, a second run, tests) OpenMP's spin-waiting made updates 50x slower here.
@@ -184,80 +237,48 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     log_dir.mkdir(parents=True, exist_ok=True)
     (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     env = VecPathEnv(config.env)
-    start_it, curve, start = 0, [], time.time()
+    start = time.time()
+    steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
     try:
         venv = RslVecEnv(env, config.env.time_limit)
         alg = build_algorithm(venv, config)
-        if resume is not None:
-            loaded = torch.load(str(resume), weights_only=False, map_location="cpu")
-            alg.load(loaded, None, True)
-            start_it = int(loaded["iter"]) + 1
-        elif config.warm_start:
-            _warm_start(alg, config, log_dir)
-        writer = SummaryWriter(str(log_dir))
-        bar = tqdm(total=config.iterations, desc="train", file=sys.stderr,
-                   disable=not progress)
-        obs = venv.get_observations()
-        steps_done = start_it * config.ppo.num_steps_per_env * venv.num_envs
-        last_it = start_it - 1
+        start_it = _start(alg, config, log_dir, resume)
+        log = RunLog(log_dir, config.iterations, progress)
+        obs, last_it = venv.get_observations(), start_it - 1
         warmup = config.critic_warmup if resume is None and config.warm_start else 0
-        actor_params = list(alg.actor.parameters())
         for it in range(start_it, start_it + config.iterations):
-            frozen = it - start_it < warmup  # critic learns the warm start's values first
-            for p in actor_params:
+            frozen = it - start_it < warmup  # the critic learns the warm start's values first
+            for p in alg.actor.parameters():
                 p.requires_grad_(not frozen)
             t0 = time.time()
-            ended = []
-            with torch.inference_mode():
-                for _ in range(config.ppo.num_steps_per_env):
-                    actions = alg.act(obs)
-                    obs, rewards, dones, extras = venv.step(actions)
-                    alg.process_env_step(obs, rewards, dones, extras)
-                    ended.append(venv.ended)
-                alg.compute_returns(obs)
+            obs, ended = rollout(alg, venv, obs, config.ppo.num_steps_per_env)
             t1 = time.time()
             losses = alg.update()
             if frozen:
                 alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
-            steps_done += config.ppo.num_steps_per_env * venv.num_envs
-            row = {"iteration": it, "env_steps": steps_done, "wall_s": time.time() - start,
-                   "collect_s": t1 - t0, "learn_s": time.time() - t1,
-                   "learning_rate": float(alg.learning_rate),
-                   "action_std": [round(float(v), 4) for v in
-                                  alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)],
-                   **{f"loss_{k}": float(v) for k, v in losses.items()},
-                   **episode_summary(np.concatenate(ended))}
-            curve.append(row)
-            with open(log_dir / "curve.jsonl", "a") as f:
-                f.write(json.dumps(row) + "\n")
-            for k, v in row.items():
-                if isinstance(v, float | int) and k != "iteration":
-                    writer.add_scalar(k, v, it)
-            for j, v in enumerate(row["action_std"]):
-                writer.add_scalar(f"action_std/{j}", v, it)
-            bar.set_postfix(ret=f"{row.get('mean_return', float('nan')):.1f}",
-                            ok=f"{row.get('rate_success', float('nan')):.2f}")
-            bar.update(1)
+            std = alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)
+            log.add({"iteration": it, "env_steps": (it + 1) * steps_per_it,
+                     "wall_s": time.time() - start, "collect_s": t1 - t0,
+                     "learn_s": time.time() - t1, "learning_rate": float(alg.learning_rate),
+                     "action_std": [round(float(v), 4) for v in std],
+                     **{f"loss_{k}": float(v) for k, v in losses.items()},
+                     **episode_summary(ended)})
             if (it + 1) % config.ppo.save_interval == 0:
                 save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config)
                 export(alg, log_dir / f"export_{it}", config.env.layout)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
                 break
-        bar.close()
-        writer.close()
+        log.close()
         final = log_dir / "final.pt"
         save_checkpoint(alg, last_it, final, config)
         export(alg, log_dir, config.env.layout)
     finally:
         env.close()
-    wall = time.time() - start
-    done_its = last_it - start_it + 1
+    wall, done_its = time.time() - start, last_it - start_it + 1
     summary = {"iterations": done_its, "last_iteration": last_it,
-               "env_steps": steps_done, "wall_s": wall,
-               "env_steps_per_s": (done_its * config.ppo.num_steps_per_env
-                                   * config.env.num_envs) / wall,
-               "checkpoint": str(final)}
+               "env_steps": (last_it + 1) * steps_per_it, "wall_s": wall,
+               "env_steps_per_s": done_its * steps_per_it / wall, "checkpoint": str(final)}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
@@ -322,7 +343,7 @@ def export(alg: PPO, out_dir: Path, layout_name: str) -> None:
         policy.train()
 
 
-def main(argv: list[str]) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m app train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
@@ -356,6 +377,29 @@ def main(argv: list[str]) -> int:
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    straight_task = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
+                     "heading_offset": 0.05} if args.paths == "straight" else {}
+    return TrainConfig(
+        iterations=args.iterations, seed=args.seed,
+        env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
+                      layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
+                      action_noise=args.action_noise, backend=args.backend, **straight_task),
+        ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
+                      entropy_coef=args.entropy, save_interval=args.save_interval,
+                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std)),
+        warm_start=args.warm_start,
+        imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
+                                  envs_per_worker=max(1, args.num_envs // args.workers)),
+        critic_warmup=args.critic_warmup if args.warm_start else 0,
+        max_minutes=args.max_minutes)
+
+
+def main(argv: list[str]) -> int:
+    p = _parser()
     args = p.parse_args(argv)
     for flag in ("iterations", "num_envs", "workers", "save_interval"):
         if getattr(args, flag) < 1:
@@ -366,21 +410,7 @@ def main(argv: list[str]) -> int:
     if resume is not None and not resume.is_file():
         p.error(f"--resume: no checkpoint at {resume}")
     log_dir = Path(args.log_dir or ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S"))
-    config = TrainConfig(
-        iterations=args.iterations, seed=args.seed,
-        env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
-                      layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
-                      action_noise=args.action_noise, backend=args.backend,
-                      **({"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
-                          "heading_offset": 0.05} if args.paths == "straight" else {})),
-        ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
-                      entropy_coef=args.entropy, save_interval=args.save_interval,
-                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std)),
-        warm_start=args.warm_start,
-        imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
-                                  envs_per_worker=max(1, args.num_envs // args.workers)),
-        critic_warmup=args.critic_warmup if args.warm_start else 0,
-        max_minutes=args.max_minutes)
+    config = config_from_args(args)
     summary = train(config, log_dir, resume, progress=not args.no_progress)
     print(json.dumps(summary))
     return 0
