@@ -21,7 +21,9 @@ from app.ui.access import AccessConfig, AccessError
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PATH = "paths/gradual_sine.csv"
-DEFAULT_POLICY = "policies/policy.pt"
+# The app's default: our own layout, which completes every Table I path without a drop;
+# the paper layout (policies/policy.pt, for the paper's node) is one --policy away.
+DEFAULT_POLICY = "policies/preview/policy.pt"
 
 
 def _default(rel: str) -> str:

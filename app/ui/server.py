@@ -42,7 +42,9 @@ def _default(rel: str) -> str:
 
 
 DEFAULT_PATH = "paths/gradual_sine.csv"
-DEFAULT_POLICY = "policies/policy.pt"
+# The app's default: our own layout, which completes every Table I path without a drop;
+# the paper layout (policies/policy.pt, for the paper's node) is one --policy away.
+DEFAULT_POLICY = "policies/preview/policy.pt"
 UI_RATE = 50.0  # Hz, scene sync
 HISTORY_PERIOD = 0.2  # s
 
