@@ -180,8 +180,11 @@ def test_browser_walkthrough(app):
             drawn = app.runner.snapshot.path
             assert np.allclose(drawn.points[0], draft[0], atol=1e-6)
             assert np.allclose(drawn.points[-1], draft[-1], atol=1e-6)
+            # Each click is kept: the path passes near every one (the 0.8 m rounding of
+            # these corners cuts them by up to ~0.14 m, depending on where the top view put
+            # the clicks in the world; a dropped or moved corner is metres away).
             for t in targets:
-                assert distance_to_polyline(t, drawn.points) < 0.1, t
+                assert distance_to_polyline(t, drawn.points) < 0.2, t
             assert drawn.spacing == pytest.approx(0.005, rel=0.05)
             # The robots were placed at the new start.
             snap = app.runner.snapshot
