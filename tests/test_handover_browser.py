@@ -20,6 +20,7 @@ from app.paths import TrackedPath, save_path, straight
 from app.ui.scene import HANDLE_HEIGHT
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
+from tests.support import wait_for
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -30,16 +31,6 @@ CANVAS = 'canvas[data-engine^="three.js"]'
 if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` installs it
     pytest.fail(f"{CHROMIUM} is missing: apt-get install -y chromium (make system-deps)",
                 pytrace=False)
-
-
-def wait_for(cond, timeout: float = 15.0, what: str = "condition"):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def to_pixel(cam, p) -> tuple[float, float]:

@@ -20,19 +20,10 @@ from app.ui.access import Access, AccessConfig
 from app.ui.server import App
 from app.ui.text import md, plain
 from app.ui.wsclient import ProbeClient
+from tests.support import wait_for
 
 EVIL_NAME = """<iframe srcdoc="<script>top.document.title='PWNED'<&#47;script>">.csv"""
 GOOD_CSV = b"x,y\n0,0\n1,0\n2,0.1\n3,0.1\n"
-
-
-def wait_for(cond, timeout: float = 30.0, what: str = "condition"):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def make_app(tmp_path: Path, access: AccessConfig | None = None, sessions=True) -> App:
