@@ -13,7 +13,14 @@ import torch
 from app.control.policy import PolicyController, PolicyError
 from app.layouts import CRITIC, LAYOUTS
 from app.rl.env import CAUSES, EPISODE_FIELDS, EnvConfig, VecPathEnv, WorldBatch
-from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
+from app.rl.train import (
+    PPOConfig,
+    RslVecEnv,
+    TrainConfig,
+    build_algorithm,
+    run_progress,
+    set_action_std,
+)
 from app.task import OBS_DIM
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,6 +113,35 @@ def test_input_normalisation_is_fixed_through_ppo_updates():
         assert torch.equal(alg.critic.obs_normalizer.offset, before[1])
         assert torch.allclose(alg.actor.obs_normalizer.scale,
                               torch.tensor(LAYOUTS["paper"].scale))
+    finally:
+        env.close()
+
+
+def test_scheduled_action_std_follows_the_schedule_and_is_not_learned():
+    """--std-final: PPO updates leave the std alone; the schedule sets it per iteration."""
+    ppo = PPOConfig(std_final=0.25)
+    assert ppo.std_at(0.0) == list(ppo.init_std)
+    assert np.allclose(ppo.std_at(1.0), np.asarray(ppo.init_std) * 0.25)
+    assert np.allclose(ppo.std_at(0.5), np.asarray(ppo.init_std) * 0.625)
+    cfg = TrainConfig(iterations=4, env=EnvConfig(num_envs=8, num_workers=1), ppo=ppo)
+    assert run_progress(cfg, 2, 0.0) == 0.5
+    cfg.max_minutes = 1.0
+    assert run_progress(cfg, 1, 45.0) == 0.75  # wall time is further through than iterations
+    env = VecPathEnv(cfg.env)
+    try:
+        venv = RslVecEnv(env, cfg.env.time_limit)
+        alg = build_algorithm(venv, cfg)
+        set_action_std(alg, ppo.std_at(0.5))
+        obs = venv.get_observations()
+        with torch.inference_mode():
+            for _ in range(PPOConfig.num_steps_per_env):
+                actions = alg.act(obs)
+                obs, rew, dones, extras = venv.step(actions)
+                alg.process_env_step(obs, rew, dones, extras)
+            alg.compute_returns(obs)
+        alg.update()
+        assert torch.allclose(alg.actor.distribution.std_param,
+                              torch.tensor(ppo.std_at(0.5), dtype=torch.float32))
     finally:
         env.close()
 

@@ -56,6 +56,16 @@ class PPOConfig:
     value_loss_coef: float = 1.0
     max_grad_norm: float = 1.0
     save_interval: int = 50
+    # None: rsl-rl learns the action std (it grew from 0.1 to 0.23 over 8 M steps here, so
+    # the behaviour policy got noisier as tracking had to get more precise). A number: the
+    # std is not learned but annealed linearly from init_std to init_std * std_final over
+    # the run (its iterations or --max-minutes, whichever ends first).
+    std_final: float | None = None
+
+    def std_at(self, progress: float) -> list[float]:
+        """The scheduled action std at ``progress`` (0..1) of the run."""
+        frac = 1.0 - min(max(progress, 0.0), 1.0) * (1.0 - float(self.std_final))
+        return [v * frac for v in self.init_std]
 
     def runner_cfg(self, layout_name: str) -> dict:
         """rsl-rl's configuration dictionary (actor: the layout; critic: privileged)."""
@@ -70,7 +80,8 @@ class PPOConfig:
                       "init_std_per_output": list(self.init_std),
                       "output_bias": list(self.output_bias),
                       "distribution_cfg": {"class_name": "GaussianDistribution",
-                                           "init_std": 1.0}},
+                                           "init_std": 1.0,
+                                           "learn_std": self.std_final is None}},
             "critic": {**model, "input_offset": list(CRITIC.offset),
                        "input_scale": list(CRITIC.scale)},
             "algorithm": {
@@ -248,6 +259,9 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
         warmup = config.critic_warmup if resume is None and config.warm_start else 0
         for it in range(start_it, start_it + config.iterations):
             frozen = it - start_it < warmup  # the critic learns the warm start's values first
+            if config.ppo.std_final is not None:
+                set_action_std(alg, config.ppo.std_at(run_progress(config, it - start_it,
+                                                                   time.time() - start)))
             for p in alg.actor.parameters():
                 p.requires_grad_(not frozen)
             t0 = time.time()
@@ -281,6 +295,20 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
                "env_steps_per_s": done_its * steps_per_it / wall, "checkpoint": str(final)}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def run_progress(config: TrainConfig, done_iterations: int, wall_s: float) -> float:
+    """How far through the run (0..1): iterations or wall time, whichever is further."""
+    p = done_iterations / max(1, config.iterations)
+    if config.max_minutes:
+        p = max(p, wall_s / (60.0 * config.max_minutes))
+    return min(p, 1.0)
+
+
+def set_action_std(alg: PPO, std: list[float]) -> None:
+    """Set the actor's (not learned) exploration std."""
+    with torch.no_grad():
+        alg.actor.distribution.std_param.copy_(torch.as_tensor(std))
 
 
 def _warm_start(alg: PPO, config: TrainConfig, log_dir: Path) -> None:
@@ -374,6 +402,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--entropy", type=float, default=PPOConfig.entropy_coef)
     p.add_argument("--std-scale", type=float, default=1.0,
                    help="scale the initial action std (e.g. 0.5 to fine-tune a warm start)")
+    p.add_argument("--std-final", type=float, default=None,
+                   help="anneal the action std (not learned) linearly to this fraction of its "
+                        "initial value over the run (default: rsl-rl learns the std)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
@@ -390,7 +421,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       action_noise=args.action_noise, backend=args.backend, **straight_task),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
-                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std)),
+                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std),
+                      std_final=args.std_final),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
@@ -406,6 +438,8 @@ def main(argv: list[str]) -> int:
             p.error(f"--{flag.replace('_', '-')}: must be >= 1")
     if args.seed < 0:
         p.error("--seed: must be >= 0")
+    if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
+        p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
     if resume is not None and not resume.is_file():
         p.error(f"--resume: no checkpoint at {resume}")
