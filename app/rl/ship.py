@@ -28,6 +28,20 @@ COLLAPSE_NOTE = (
     "normalisation (layout.normalisation), exported with the network, and a test checks that "
     "PPO updates never change it.")
 
+LAYOUT_LIMITS = {
+    "paper": (
+        "The paper's 17 inputs do not say which side of the path the payload is on: e_c is "
+        "unsigned, e_h is measured against the nearest segment, and the other inputs are the "
+        "formation's own relative poses. A payload d outside an arc of radius R and one d "
+        "inside an arc of radius R + 2d, both aligned with the path, give the same 17 numbers "
+        "but need opposite corrections, and the node is memoryless (no state but the previous "
+        "action). So a policy for this layout can hold a heading and anticipate turns, but "
+        "cannot steer back from a known side: an offset that builds up on a long arc (a "
+        "heading lag of a few hundredths of a radian) is not corrected, which is where its "
+        "CTE is largest (Table I's constant-curvature paths, the paper's own 0.23-0.28 m "
+        "there). The preview layout adds the signed error and the path ahead for that reason."),
+}
+
 
 def read_curve(run: Path) -> list[dict]:
     rows = []
@@ -113,6 +127,7 @@ def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
                      "run_wall_clock_s": round(rows[-1]["wall_s"], 1) if rows else 0,
                      "selection": args.selection, "machine": "2 CPU cores, no GPU"},
         "collapse_cause": COLLAPSE_NOTE,
+        "known_limits": LAYOUT_LIMITS.get(lay["name"]),
         "validation": validation,
         "git_commit": git_commit(),
         "results": results,
