@@ -16,6 +16,11 @@ goes through :meth:`Access.check_request` first, and a refused one gets a 401/40
 before any state exists for it (no websocket, no scene, no GUI). The wrapper also lowers
 viser's 50 MB message limit (uploads arrive in 512 KB parts) and pings clients often
 enough that a vanished network connection is noticed within 6 s.
+
+Pages and websockets of the app's own (the teleop page, :mod:`app.ui.teleop_link`) sit
+behind the same gate: :meth:`Access.add_page` serves a page at a path, and
+:meth:`Access.add_socket` hands websocket handshakes to a path to the app's handler instead
+of viser's, with the role the gate gave the connection.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import secrets
 import socket
 import threading
 import weakref
-from collections.abc import Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
 from urllib.parse import parse_qs, urlsplit
@@ -57,6 +62,11 @@ who runs it for the link (it ends in <code>?token=...</code>).</p></body>"""
 
 class AccessError(ValueError):
     """A bad token or bind setting (one line)."""
+
+
+def route(request_path: str) -> str:
+    """The path of a request target, without its query ("/teleop?token=x" -> "/teleop")."""
+    return urlsplit(request_path).path or "/"
 
 
 def is_loopback(host: str) -> bool:
@@ -137,6 +147,20 @@ class Access:
         self._live = 0
         self.installed = False  # the gate saw the server start (checked by the app)
         self.refused = 0  # handshakes and pages refused
+        self._pages: dict[str, Callable[[], Response]] = {}
+        self._sockets: dict[str, Callable[[object, str], Awaitable[None]]] = {}
+
+    # ----------------------------------------------------------------- the app's routes
+    def add_page(self, path: str, respond: Callable[[], Response]) -> None:
+        """Answer GET ``path`` with ``respond()`` (after the gate; a ``?token=`` link to it
+        redirects back to it with the cookie set)."""
+        self._pages[path] = respond
+
+    def add_socket(self, path: str, handler: Callable[[object, str], Awaitable[None]]
+                   ) -> None:
+        """Hand websocket connections to ``path`` to ``await handler(connection, role)``
+        instead of viser (after the gate, counted among the clients)."""
+        self._sockets[path] = handler
 
     # ----------------------------------------------------------------- roles
     def role_for_token(self, token: str | None) -> str | None:
@@ -219,8 +243,9 @@ class Access:
         if token is not None:  # a link with ?token=: keep it in a cookie, drop it from the URL
             cookie = (f"{self._cookie_name(connection)}={token}; Path=/; HttpOnly; "
                       f"SameSite=Lax; Max-Age=86400")
+            back = route(request.path) if route(request.path) in self._pages else "/"
             return Response(http.HTTPStatus.SEE_OTHER.value, "See Other", Headers([
-                ("Location", "/"), ("Set-Cookie", cookie), ("Cache-Control", "no-store"),
+                ("Location", back), ("Set-Cookie", cookie), ("Cache-Control", "no-store"),
                 ("Referrer-Policy", "no-referrer"), ("Content-Length", "0")]), b"")
         return None
 
@@ -240,7 +265,11 @@ class Access:
             refused = self.check_request(connection, request)
             if refused is not None:
                 return refused
-            response = inner(connection, request) if inner is not None else None
+            page = self._pages.get(route(request.path))
+            if page is not None and request.headers.get("Upgrade", "").lower() != "websocket":
+                response = page()
+            else:
+                response = inner(connection, request) if inner is not None else None
             if response is not None:
                 response.headers["X-Frame-Options"] = "DENY"
                 response.headers["Referrer-Policy"] = "no-referrer"
@@ -256,8 +285,12 @@ class Access:
             with self._lock:
                 self._live += 1
             _role_var.set(role)
+            own = self._sockets.get(route(getattr(connection.request, "path", "/")))
             try:
-                await handler(connection)
+                if own is not None:
+                    await own(connection, role)
+                else:
+                    await handler(connection)
             finally:
                 with self._lock:
                     self._live -= 1
@@ -340,4 +373,4 @@ def reachable_hosts(host: str) -> list[str]:
 
 
 __all__ = ["Access", "AccessConfig", "AccessError", "DRIVER", "VIEWER", "is_loopback",
-           "reachable_hosts"]
+           "reachable_hosts", "route"]

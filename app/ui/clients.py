@@ -4,12 +4,22 @@ The first client allowed to drive gets control; any such client can take it ("Ta
 control"); a client that leaves releases it, and it passes to the longest-connected
 remaining client that may drive. Clients connected with a viewer link never get it. Every
 action checks :meth:`ControlLock.check` on the server, whatever the browser shows.
+
+Browser tabs are known by viser's client ids (0, 1, ...); teleop pages
+(:mod:`app.ui.teleop_link`) by negative ids (-1, -2, ...), which viser never uses.
 """
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+
+
+def client_label(client_id: int | None) -> str:
+    """How people see a client: "client 3" (a browser tab) or "teleop page 1"."""
+    if client_id is None:
+        return "nobody"
+    return f"teleop page {-client_id}" if client_id < 0 else f"client {client_id}"
 
 
 class NotInControl(PermissionError):

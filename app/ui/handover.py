@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable
 
 from app.limits import LIMITS
+from app.ui.clients import client_label
 from app.ui.runner import MODE_LABELS, SimRunner, Snapshot
 
 REFRESH = 0.1  # s between re-sends of a held drag (the teleop timeout is 0.5 s)
@@ -136,7 +137,7 @@ def inherited(snap: Snapshot, before: int | None, ended: list[str]) -> str:
     if snap.dropped:
         text += ", payload dropped"
     if ended:
-        who = f"client {before}" if before is not None else "the previous driver"
+        who = client_label(before) if before is not None else "the previous driver"
         text += f"; ended {who}'s " + ", ".join(e.removeprefix("its ") for e in ended)
     return text
 

@@ -24,9 +24,10 @@ from app.limits import LIMITS, choose
 from app.ui import readouts
 from app.ui.access import DRIVER
 from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
-from app.ui.clients import NotInControl
-from app.ui.controls import KEYS, MODE_HINTS, SLIDERS
+from app.ui.clients import NotInControl, client_label
+from app.ui.controls import MODE_HINTS, SLIDERS
 from app.ui.drawing import SPACINGS
+from app.ui.panel_keys import TELEOP_LINK, build_keys
 from app.ui.panel_widgets import PanelWidgets
 from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
 from app.ui.text import md, plain
@@ -64,7 +65,7 @@ class ClientPanel(PanelWidgets):
         gui.set_panel_label("Diablo pair")
         self._build(gui)
         self._build_metrics(gui)
-        self._build_keys(gui)
+        build_keys(self, gui)
 
     # ------------------------------------------------------------------ hand-over
     def inherit(self, text: str) -> None:
@@ -117,10 +118,12 @@ class ClientPanel(PanelWidgets):
         self.top_view.on_click(lambda e: self.view_top())
 
     def _build_drive(self, gui) -> None:
+        gui.add_markdown(TELEOP_LINK)
         gui.add_markdown(
-            "Hold **W A S D** / arrow keys (**Q E**: forward-left/right, **Space**: STOP), "
-            "or drag the orange ball above the ego robot; release to stop. Each pad press "
-            "drives for 0.5 s. Switches to Manual mode.")
+            "In **Manual** mode: hold **W A S D** / arrow keys (**Q E**: forward-left/right, "
+            "**Space**: STOP; keys rely on auto-repeat here), or drag the orange ball above "
+            "the ego robot; release to stop. Each pad press drives for 0.5 s and switches "
+            "to Manual; keys never switch modes.")
         self._choice(gui, "pad")
         self._slider(gui, "max_v")
         self._slider(gui, "max_w")
@@ -229,15 +232,6 @@ class ClientPanel(PanelWidgets):
         panel.dock_left()
         panel.set_width(360)
         self.metrics_panel = panel
-
-    def _build_keys(self, gui) -> None:
-        a = self.actions
-        for key, (f, t, label) in KEYS.items():
-            cmd = gui.add_command(f"Drive {label}", hotkey=key,
-                                  description="hold to drive (0.5 s timeout)")
-            cmd.on_trigger(self._guard(lambda cid, e, f=f, t=t: self._drive(cid, f, t)))
-        stop = gui.add_command("STOP", hotkey="space", description="zero every command")
-        stop.on_trigger(self._guard(lambda cid, e: a.stop(cid)))
 
     # ------------------------------------------------------------------ callbacks
     def _take(self, cid: int) -> None:
@@ -369,7 +363,8 @@ class ClientPanel(PanelWidgets):
         elif self.role != DRIVER:
             text = "**Watching** (a view-only link: you cannot take control)."
         elif owner is not None:
-            text = f"**Watching.** Client {owner} has control: press *Take control* to drive."
+            text = (f"**Watching.** {client_label(owner).capitalize()} has control: press "
+                    f"*Take control* to drive.")
         else:
             text = "**Watching.** Nobody has control: press *Take control* to drive."
         if self._written.get("lock_md") != text:

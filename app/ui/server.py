@@ -25,13 +25,14 @@ import viser
 from app.paths import TrackedPath
 from app.ui.access import DRIVER, VIEWER, Access, AccessConfig
 from app.ui.actions import Actions
-from app.ui.clients import ControlLock, NotInControl
+from app.ui.clients import ControlLock, NotInControl, client_label
 from app.ui.drawing import PathDrawer
 from app.ui.handover import Holdings, inherited
 from app.ui.inbound import InboundGuard
 from app.ui.panels import HANDLE_RANGE, ClientPanel
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
+from app.ui.teleop_link import TeleopLink
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -102,6 +103,7 @@ class App:
         self.lock.on_handover(self._handover)
         self.inbound = InboundGuard(self.server, may_upload=self.lock.is_owner,
                                     tell=self._tell)
+        self.teleop_link = TeleopLink(self.actions).install(self.access)  # /teleop page
         self.scene = SceneView(self.server, self.drawer, self.runner.world.model)
         self.scene.on_payload_created = self._attach_push
         self.panels: dict[int, ClientPanel] = {}
@@ -226,7 +228,7 @@ class App:
             new_panel = self.panels.get(new) if new is not None else None
             old_panel = self.panels.get(old) if old is not None else None
         if old_panel is not None and new is not None:
-            old_panel.notify("Control taken", f"client {new} has control now"
+            old_panel.notify("Control taken", f"{client_label(new)} has control now"
                              + (f"; ended {', '.join(ended)}" if ended else ""),
                              color="yellow")
         if new_panel is not None and old is not None:
