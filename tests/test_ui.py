@@ -19,6 +19,7 @@ from app.paths import MAX_PATH_BYTES, TrackedPath
 from app.ui.actions import UserError
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer, ground_point
+from app.ui.panel_keys import key_drive
 from app.ui.server import App, main
 from app.ui.wsclient import BackgroundClients
 from tests.support import FakeClock, advance_runner, run_until, wait_for
@@ -316,14 +317,24 @@ def test_path_tools_save_load_place_and_bumps(app, tmp_path):
 
 
 def test_keyboard_and_pad_drive_manual_mode(clocked_app):
-    """Key auto-repeats keep a drive on, one press drives for the 0.5 s timeout, then the
-    robots ramp to rest: all in the runner's clock time, which only this test moves."""
+    """A driving key changes nothing outside Manual (a stray key must not end a policy or
+    baseline run); in Manual, key auto-repeats keep a drive on, one press drives for the
+    0.5 s timeout, then the robots ramp to rest: all in the runner's clock time, which only
+    this test moves."""
     app, clock = clocked_app
     runner, a = app.runner, app.actions
     c1, cid = connect(app, 0)
     try:
         panel = app.panels[cid]
-        drive = panel._guard(lambda c, e: panel._drive(c, 1.0, 0.0))  # the W key's callback
+        drive = panel._guard(lambda c, e: key_drive(panel, c, 1.0, 0.0))  # the W key's callback
+        a.set_mode(cid, "baseline")
+        a.play(cid)
+        drive(SimpleNamespace(client_id=cid))
+        runner.call(lambda r: None)  # anything the key queued has run
+        snap = runner.snapshot
+        assert snap.mode == "baseline" and snap.running and snap.teleop_stick == (0.0, 0.0)
+        a.pause(cid)
+        a.set_mode(cid, "manual")  # on purpose
         drive(SimpleNamespace(client_id=cid))
         wait_for(lambda: runner.snapshot.mode == "manual" and runner.snapshot.running
                  and runner.snapshot.teleop_stick == (1.0, 0.0), what="driving")

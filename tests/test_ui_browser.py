@@ -222,9 +222,18 @@ def test_browser_walkthrough(app):
             rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_4_disturbances.png"))
 
-            # 4. Hold W: every keydown, auto-repeats included, refreshes the 0.5 s drive;
-            #    releasing stops it. (The swiftshader page is too slow here to hold a key at
-            #    a real repeat rate; test_ui.py holds the drive at 10 Hz server-side.)
+            # 4. W during the Baseline run changes nothing (a stray key must not end a demo)
+            #    but a note; in Manual, picked on purpose, hold W: every keydown, auto-repeats
+            #    included, refreshes the 0.5 s drive; releasing stops it. (The swiftshader
+            #    page is too slow here to hold a key at a real repeat rate; test_ui.py holds
+            #    the drive at 10 Hz server-side; the teleop page holds it for real,
+            #    test_teleop_page.py.)
+            page.keyboard.press("w")
+            page.get_by_text("Keys drive in Manual mode").first.wait_for(timeout=30_000)
+            assert app.runner.snapshot.mode == "baseline" and app.runner.snapshot.running
+            assert app.runner.snapshot.teleop_stick == (0.0, 0.0)
+            page.get_by_role("button", name="Manual", exact=True).click()
+            wait_for(lambda: app.runner.snapshot.mode == "manual", what="Manual")
             yaw = app.runner.snapshot.planar[0][2]
             x0 = app.runner.snapshot.planar[0][:2].copy()
             drives = []

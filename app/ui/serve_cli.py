@@ -78,6 +78,7 @@ def _check(args) -> tuple[TrackedPath, AccessConfig]:
 
 def main(argv: list[str] | None = None) -> int:
     from app.ui.server import App
+    from app.ui.teleop_link import teleop_url
 
     try:
         args = parser().parse_args(argv)
@@ -101,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {who}: {url}", flush=True)
     else:
         print(f"Diablo pair: open {app.url} (Ctrl+C to quit)", flush=True)
+    print(f"  teleop page (hold-to-drive: keyboard, gamepad, phone): {teleop_url(app.url)}",
+          flush=True)
     try:
         with terminate_on_signals():
             while True:

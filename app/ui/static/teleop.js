@@ -256,7 +256,7 @@
     setText("held", parts.length ? parts.join(" + ") : "nothing");
     let padText = "none (press a button on it)";
     if (typeof navigator.getGamepads !== "function") {
-      padText = "not offered here (browsers offer gamepads to https or localhost pages)";
+      padText = "not offered here (some browsers offer gamepads to https or localhost pages only)";
     } else if (pad.id) {
       padText = `${pad.id}: ` + (pad.deadman && !pad.latched ? "LB held, driving with the left stick"
         : pad.deadman ? "let go of LB and press it again" : "hold LB to drive");
