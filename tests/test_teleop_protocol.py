@@ -112,3 +112,18 @@ def test_client_labels_and_the_page_url():
     assert teleop_url("http://127.0.0.1:8080") == "http://127.0.0.1:8080/teleop"
     assert teleop_url("http://10.0.0.5:8080/?token=abc") == \
         "http://10.0.0.5:8080/teleop?token=abc"
+
+
+def test_the_page_ships_with_the_package():
+    """pyproject's package data names every file the page needs (a wheel has no others)."""
+    import fnmatch
+    import tomllib
+
+    from app.ui.teleop_link import FILES, STATIC
+
+    root = STATIC.parents[2]
+    globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]["app.ui"]
+    for name, _mime in FILES.values():
+        assert (STATIC / name).is_file()
+        assert any(fnmatch.fnmatch(f"static/{name}", g) for g in globs), name

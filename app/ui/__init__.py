@@ -7,6 +7,7 @@
 - :mod:`app.ui.clients`: the multi-client control lock.
 - :mod:`app.ui.actions`: every user action, checked against the lock and clamped.
 - :mod:`app.ui.panels`: the GUI of one browser client.
+- :mod:`app.ui.teleop_link`: the teleop page (``/teleop``: hold-to-drive, gamepad, phone).
 - :mod:`app.ui.server`: ``python -m app serve``.
 - :mod:`app.ui.wsclient` / :mod:`app.ui.bench`: a headless viser client and the UI bench.
 """

@@ -142,9 +142,16 @@ class TeleopSession:
         finally:
             sender.cancel()
             self.actions.release(self.cid)  # the page is gone: stop now if it was driving
-            # leaving the lock hands control on (viser calls): off the event loop
+            self._leave()
+
+    def _leave(self) -> None:
+        """Leave the lock (which hands control on, with viser calls): off the event loop,
+        or here when the loop is shutting down."""
+        try:
             asyncio.get_running_loop().run_in_executor(None, self.actions.client_left,
                                                        self.cid)
+        except RuntimeError:  # the server is stopping: no executor any more
+            self.actions.client_left(self.cid)
 
     def _allow(self) -> bool:
         now = self.link.clock()
