@@ -99,6 +99,15 @@ PATH_MAX_LENGTH = 2000.0  # m
 PATH_MAX_GAP = 0.5  # m between consecutive waypoints (the paper's sparse paths: 0.1 m)
 MIN_TURN_RADIUS = 0.8  # m, drawn paths are smoothed to it
 
+# The mouse spring (grab a body and pull): the force it may apply, where a grab may start (a
+# point on the body: the payload's far corner is within 2 m of its centre for every size the
+# GUI allows) and how high its target may go. 80 N pushes a 21 kg robot at under 0.4 g and
+# cannot lift one (its weight is about 205 N); the 1.5-2 kg payload can be lifted off the
+# bars, which is a perturbation people try on purpose.
+PUSH_MAX_FORCE = 80.0  # N
+PUSH_GRAB_RADIUS = 2.0  # m from the grabbed body's origin
+PUSH_MAX_HEIGHT = 3.0  # m, the highest target
+
 # Files.
 UPLOAD_MAX_BYTES = 5_000_000  # a path CSV from the browser (the path file limit)
 MAX_UPLOADS_IN_FLIGHT = 2  # per client
@@ -120,6 +129,7 @@ def choose(value, options: Iterable[str], what: str) -> str:
 
 
 __all__ = ["LIMITS", "Limit", "LimitError", "choose", "WORLD_RADIUS", "PATH_MIN_LENGTH",
-           "PATH_MAX_LENGTH", "PATH_MAX_GAP", "MIN_TURN_RADIUS", "UPLOAD_MAX_BYTES",
+           "PATH_MAX_LENGTH", "PATH_MAX_GAP", "MIN_TURN_RADIUS", "PUSH_MAX_FORCE",
+           "PUSH_GRAB_RADIUS", "PUSH_MAX_HEIGHT", "UPLOAD_MAX_BYTES",
            "MAX_UPLOADS_IN_FLIGHT", "SESSION_MAX_BYTES_UI", "SESSION_MAX_BYTES",
            "POLICY_MAX_BYTES", "TEXT_MAX_CHARS", "NAME_MAX_CHARS"]

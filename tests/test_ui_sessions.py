@@ -66,7 +66,7 @@ def test_app_records_replays_and_downloads(recording_app, tmp_path):
         assert app._live_scene
         # Anyone can download; the session being recorded is refused.
         sent = []
-        client = SimpleNamespace(send_file_download=lambda name, data: sent.append((name,
+        client = SimpleNamespace(send_file_download=lambda name, data, **kw: sent.append((name,
                                                                                    data)))
         for fmt in ("MCAP", "ROS bag", "CSV"):
             panel2.replay._guarded(lambda fmt=fmt: panel2.replay._download(

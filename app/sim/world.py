@@ -23,7 +23,7 @@ from app.model.scene import PayloadSpec
 from app.sim.config import SimConfig, _check_friction, _float_list, resolve_height
 from app.sim.layout import QposLayout
 from app.sim.lowlevel import LowLevelConfig, RobotFirmware, leg_joint_targets, measured_leg_length
-from app.sim.spring import Spring
+from app.sim.spring import Spring, clamp_target
 from app.sim.state import Bump, StepInfo, WorldState, _quat_to_rpy
 
 CONTROL_DT = 0.02
@@ -75,6 +75,7 @@ class World:
         self._ctrl_prev = np.zeros(m.nu)
         self._gain_target = [-1.0, -1.0]
         self._twists = np.zeros((2, 2))
+        self._commanded = ((0.0, 0.0), (0.0, 0.0))  # (v_e, v_f), (w_e, w_f) before the ramp
         self._dropped_lateral = 0.0
         self._state: WorldState | None = None
         self.spring: Spring | None = None  # the mouse spring, while a body is grabbed
@@ -161,8 +162,10 @@ class World:
                                      follower_conversion=follower_conversion)
         err = self._advance()
         self._state = None
+        (ve, vf), (we, wf) = self._commanded
         return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
-                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err)
+                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err,
+                        ego_command=(ve, we), follower_command=(vf, wf))
 
     def apply_command(self, command=None, *, ego_twist=None, follower_twist=None,
                       follower_conversion: str = "adjoint") -> float:
@@ -189,6 +192,7 @@ class World:
             v, w = (ev[0], fv[0]), (ev[1], fv[1])
             lateral = 0.0
         self._dropped_lateral = lateral
+        self._commanded = (v, w)
         self._write_ctrl(v, w)
         if self.spring is not None:
             self.spring.apply(self.model, self.data)
@@ -361,8 +365,9 @@ class World:
         self.spring = Spring.grab(self.model, self.data, body, point)
 
     def pull(self, target) -> None:
+        """Move the spring's target (kept inside the arena, see :func:`clamp_target`)."""
         if self.spring is not None:
-            self.spring.target = np.asarray(_float_list(target, 3, "target"))
+            self.spring.target = clamp_target(target)
 
     def release(self) -> None:
         """Let go of the spring: no applied force from now on."""

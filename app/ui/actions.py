@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import re
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 from typing import TypeVar
 
@@ -20,6 +21,7 @@ from app.paths import PathError, TrackedPath, parse_path_text, sanitize_path_nam
 from app.paths import save_path as _save_path
 from app.paths.checks import check_user_path, prepare_user_path
 from app.safefiles import safe_filename
+from app.sim.spring import BODIES as SPRING_BODIES
 from app.ui.clients import ControlLock
 from app.ui.drawing import SPACINGS, PathDrawer
 from app.ui.runner import RunnerError, SimRunner
@@ -41,6 +43,17 @@ def _num(value, key: str) -> float:
         return LIMITS[key].clamp(value)
     except LimitError as exc:
         raise UserError(str(exc)) from None
+
+
+def _point(value) -> list[float]:
+    """A 3D point from a client: three finite numbers, clamped to the arena's coordinates."""
+    try:
+        vals = list(value)
+    except TypeError:
+        vals = []
+    if len(vals) != 3:
+        raise UserError("push: need a 3D point")
+    return [_num(v, "coordinate") for v in vals]
 
 
 def _choose(value, options, what: str) -> str:
@@ -167,15 +180,15 @@ class Actions:
 
     # ------------------------------------------------------------------ mouse spring
     @in_control
-    def push_start(self, cid: int, body: str, point) -> None:
-        body = _choose(body, ("payload", "ego", "follower"), "push")
-        self.runner.push_start(body, [_num(v, "coordinate") for v in list(point)[:3]])
+    def push_start(self, cid: int, body: str, point) -> Future:
+        """Grab ``body`` (one of the world's grabbable bodies) at ``point``; the future
+        fails if the world refuses (the point is not on the body)."""
+        body = _choose(body, tuple(SPRING_BODIES), "push")
+        return self.runner.push_start(body, _point(point))
 
     def push_move(self, cid: int, target) -> None:
         if self.lock.is_owner(cid):
-            t = [_num(v, "coordinate") for v in list(target)[:3]]
-            if len(t) != 3:
-                raise UserError("push: need a 3D point")
+            t = _point(target)
             t[2] = max(t[2], 0.0)
             self.runner.push_move(t)
 

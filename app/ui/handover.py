@@ -1,10 +1,10 @@
 """What a client holds, and its end when that client loses control.
 
 A client in control can hold things that outlive a single message: the drive ball (a drag
-drives until it ends), the payload spring, a replay of a session in the shared scene, a
-drawing, an armed bump click. Losing control (another client takes it, the client
-disconnects, its tab is closed) ends all of them at once, so nothing keeps driving the
-pair on behalf of a client that can no longer stop it:
+drives until it ends), the mouse spring (a grab of the payload or a robot), a replay of a
+session in the shared scene, a drawing, an armed bump click. Losing control (another
+client takes it, the client disconnects, its tab is closed) ends all of them at once, so
+nothing keeps driving the pair on behalf of a client that can no longer stop it:
 
 - a drag on the drive ball is not a drive without timeout: the UI thread re-sends it every
   0.1 s (:meth:`Holdings.tick`) while its client is connected and in control, and the
@@ -37,6 +37,7 @@ class Holdings:
         self._drag: tuple[int, float, float] | None = None  # (client, forward, turn)
         self._drag_sent = 0.0
         self._spring: int | None = None
+        self._spring_body = "payload"
         self._replay: tuple[int, Callable[[], None]] | None = None
 
     # ------------------------------------------------------------------ drive ball
@@ -77,9 +78,11 @@ class Holdings:
             self.runner.teleop_drive(d[1], d[2], hold=False)
 
     # ------------------------------------------------------------------ spring
-    def spring(self, cid: int | None) -> None:
+    def spring(self, cid: int | None, body: str | None = None) -> None:
+        """``cid`` holds the mouse spring on ``body`` now (None: nobody holds it)."""
         with self._lock:
             self._spring = cid
+            self._spring_body = body or self._spring_body
 
     @property
     def spring_holder(self) -> int | None:
@@ -111,7 +114,7 @@ class Holdings:
                 ended.append("its drag of the drive ball")
             self._drag = None
             if self._spring == cid and cid is not None:
-                ended.append("its push on the payload")
+                ended.append(f"its grab of the {self._spring_body}")
             self._spring = None
             replay = self._replay if self._replay and self._replay[0] == cid else None
             if replay is not None:

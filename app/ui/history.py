@@ -1,8 +1,13 @@
-"""The browser's recent history: the error plots' last 60 s and the payload's trail.
+"""The browser's recent history: the plots' last 60 s and the payload's trail.
 
 :class:`RecentHistory` is an episode listener, like the session recorder: it gets every
 step (on the physics thread) and starts afresh on a reset or a new path. The UI thread reads
-copies through :meth:`errors` and :meth:`trail`.
+copies through :meth:`rows` (every plotted quantity, :data:`COLUMNS`), :meth:`errors` and
+:meth:`trail`. Each quantity comes from where the simulation produces it: the errors from
+the task's step result, the twists from the world's step info, the robot distance from the
+observation, the payload's place on the bars from the world state
+(:func:`~app.sim.state.payload_on_bars`). A replay builds the same rows from a recording
+(:func:`app.ui.replay_view.replay_rows`).
 """
 
 from __future__ import annotations
@@ -17,6 +22,13 @@ from app.sim.world import CONTROL_DT
 HISTORY_SECONDS = 60.0
 TRAIL_SPACING = 0.02  # m between trail points
 TRAIL_POINTS = 3000
+# The columns of :meth:`RecentHistory.rows`: errors (paper, geometric), the commanded and
+# executed (v, w) of both robots, the robot distance and the payload on the bars.
+COLUMNS = ("t", "paper_cte", "paper_he", "geo_cte", "geo_he",
+           "cmd_ego_v", "cmd_ego_w", "cmd_follower_v", "cmd_follower_w",
+           "exec_ego_v", "exec_ego_w", "exec_follower_v", "exec_follower_w",
+           "distance", "slip_along", "slip_across")
+COL = {name: i for i, name in enumerate(COLUMNS)}
 
 
 class Ring:
@@ -50,7 +62,7 @@ class RecentHistory:
 
     def __init__(self):
         self._lock = threading.Lock()
-        self._errors = Ring(int(HISTORY_SECONDS / CONTROL_DT), 5)
+        self._errors = Ring(int(HISTORY_SECONDS / CONTROL_DT), len(COLUMNS))
         self._trail = Ring(TRAIL_POINTS, 2)
 
     def attach(self, episode) -> RecentHistory:
@@ -60,11 +72,13 @@ class RecentHistory:
 
     # ------------------------------------------------------------ episode listener API
     def on_step(self, episode, step) -> None:
-        r = step.result
+        r, i = step.result, step.info
         s = episode.world.state()
+        slip = s.payload_slip
         with self._lock:
             self._errors.add((s.time, r.paper_cte[0], r.paper_he[0], r.geo_cte[0],
-                              r.geo_he[0]))
+                              r.geo_he[0], *i.ego_command, *i.follower_command,
+                              *i.ego_twist, *i.follower_twist, r.obs[0, 0], slip[0], slip[1]))
             self._add_trail(s.payload[:2])
 
     def on_event(self, episode, kind: str, data: dict) -> None:
@@ -74,6 +88,10 @@ class RecentHistory:
     # ------------------------------------------------------------------------ reading
     def errors(self) -> np.ndarray:
         """(N, 5): t, paper CTE, paper HE, geometric CTE, geometric HE (last 60 s)."""
+        return self.rows()[:, :5]
+
+    def rows(self) -> np.ndarray:
+        """(N, len(COLUMNS)): every plotted quantity per step (last 60 s)."""
         with self._lock:
             return self._errors.ordered()
 

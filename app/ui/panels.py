@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.limits import LIMITS, choose
-from app.ui import readouts
+from app.limits import LIMITS, PUSH_MAX_FORCE, choose
+from app.ui import plots, readouts, replay_view
 from app.ui.access import DRIVER
 from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
-from app.ui.clients import NotInControl
 from app.ui.controls import KEYS, MODE_HINTS, SLIDERS
 from app.ui.drawing import SPACINGS
 from app.ui.panel_widgets import PanelWidgets
@@ -77,6 +76,7 @@ class ClientPanel(PanelWidgets):
     def _build(self, gui) -> None:
         a = self.actions
         self.lock_md = gui.add_markdown("")
+        self.replay_md = gui.add_markdown("", visible=False)  # "Replay of ..." for everyone
         self.take_btn = gui.add_button("Take control", color="orange", icon=viser.Icon.HAND_STOP)
         self.take_btn.on_click(self._guard(lambda cid, e: self._take(cid)))
         self.status_md = gui.add_markdown("")
@@ -173,62 +173,16 @@ class ClientPanel(PanelWidgets):
         self._slider(gui, "leg_ego")
         self._slider(gui, "leg_fol")
         self._toggle(gui, "noise")
-        gui.add_markdown("Drag the payload with the mouse to push it (a spring).")
+        gui.add_markdown("Grab the payload or a robot with the mouse (drag, or Ctrl-drag as in "
+                         "MuJoCo's viewer) to pull it with a spring while the run goes; the "
+                         f"force shows in the scene, capped at {PUSH_MAX_FORCE:g} N. Release "
+                         "to let go.")
 
     def _build_sessions(self, gui) -> None:
-        """Recording, replay with a timeline, downloads (MCAP, ROS bag, CSV)."""
-        from app.ui.replay_panel import ReplayPanel
-
-        app = self.app
-        self.rec_md = gui.add_markdown("")
-        self.new_rec = self._ctl(gui.add_button("Start a new recording",
-                                                icon=viser.Icon.PLAYER_RECORD,
-                                                hint="Close this session file (so it can be "
-                                                     "downloaded) and record on in a new one"))
-
-        def new_recording(cid, event) -> None:
-            self.actions.lock.check(cid)
-            file = app.new_recording()
-            self.replay.refresh()
-            self.notify("Recording", f"now recording to {file.name}", color="green")
-
-        self.new_rec.on_click(self._guard(new_recording))
-
-        def on_open() -> None:  # a replay takes over the shared scene: drivers only
-            self.actions.lock.check(self.cid)
-            app.pause_live_scene(self.cid,
-                                 close=lambda: self.replay.close(widgets=not self._closed))
-
-        def may_download() -> None:  # exports cost CPU: driver links only
-            if self.role != DRIVER:
-                raise NotInControl("downloads need a driver link")
-
-        self.replay = ReplayPanel(gui, sessions_dir=app.sessions_dir,
-                                  template=lambda: self.actions.runner.snapshot,
-                                  show=lambda snap: app.show_snapshot(snap, self.cid),
-                                  on_open=on_open,
-                                  on_close=lambda: app.resume_live_scene(self.cid),
-                                  may_download=may_download)
+        replay_view.build_sessions(self, gui)
 
     def _build_metrics(self, gui) -> None:
-        panel = gui.add_panel()
-        # (viser 1.1.1 never draws a uPlot that started empty: start with two points.)
-        empty = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
-        with panel.add_tab("Tracking", viser.Icon.CHART_LINE):
-            self.metrics_md = gui.add_markdown("")
-            series = (
-                viser.uplot.Series(label="t (s)"),
-                viser.uplot.Series(label="paper", stroke="#2a6fdb", width=2),
-                viser.uplot.Series(label="geometric", stroke="#e8743b", width=2),
-            )
-            scales = {"x": {"time": False}}
-            self.cte_plot = gui.add_uplot(empty, series, title="Cross-track error (m)",
-                                          aspect=2.0, scales=scales)
-            self.he_plot = gui.add_uplot(empty, series, title="Heading error (rad)", aspect=2.0,
-                                         scales=scales)
-        panel.dock_left()
-        panel.set_width(360)
-        self.metrics_panel = panel
+        plots.build(self, gui)
 
     def _build_keys(self, gui) -> None:
         a = self.actions
@@ -385,7 +339,8 @@ class ClientPanel(PanelWidgets):
 
     def _sync(self, snap: Snapshot, force: bool, history: np.ndarray | None) -> None:
         now = time.monotonic()
-        self._sync_camera(snap)
+        shown, history = replay_view.shown(self, snap, history)  # a replay's, if replaying
+        self._sync_camera(shown)
         lock = self.actions.lock
         self.set_owner(lock.is_owner(self.cid), lock.owner)
         if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
@@ -394,6 +349,7 @@ class ClientPanel(PanelWidgets):
         if not force and now - self._text_t < TEXT_PERIOD:
             return
         self._text_t = now
+        replay_view.sync_panel(self)
         self._sync_declared(snap)
         self._set("follower_mode", self.follower_mode, FOLLOWER_LABELS[snap.follower_mode])
         for s in self.rel:
@@ -428,13 +384,13 @@ class ClientPanel(PanelWidgets):
             self.mode_btns["policy"].disabled = policy_off
             self.mode_btns["policy"].hint = (f"Unavailable: {plain(snap.policy_error)}"
                                              if snap.policy_error else "The trained PPO policy")
-        self._text(snap)
+        self._text(shown)
 
     def _text(self, snap: Snapshot) -> None:
         readouts.text(self, snap)
 
     def _plots(self, h: np.ndarray) -> None:
-        readouts.plots(self, h)
+        plots.update(self, h)
 
     def mark_gone(self) -> None:
         """The client left: no more GUI updates (its hand-over may still run)."""

@@ -1,18 +1,14 @@
-"""The read-outs of a client's panel: status line, recording, metrics table, commands,
-path and drawing text, and the two error plots. Every text that did not come from this code
-is escaped (:func:`app.ui.text.md`) before it reaches Markdown."""
+"""The read-outs of a client's panel: status line, recording, metrics table, commands and
+the mouse spring, path and drawing text (the plots: :mod:`app.ui.plots`). Every text that
+did not come from this code is escaped (:func:`app.ui.text.md`) before it reaches
+Markdown."""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from app.ui.runner import MODE_LABELS, Snapshot
 from app.ui.text import md
-
-PLOT_SECONDS = 30.0
-PLOT_POINTS = 300
 
 
 def _fmt(v: float, unit: str = "", digits: int = 3) -> str:
@@ -27,6 +23,8 @@ def _write(self, key: str, widget, content: str) -> None:
 
 
 def _status(snap: Snapshot) -> str:
+    if snap.mode == "replay":  # a replayed frame (app.ui.replay_view)
+        return f"**Replay** · t = {snap.time:.1f} s · {md(snap.message)}"
     state = "running" if snap.running else "paused"
     reason = (f" — {md(snap.pause_reason)}" if (not snap.running and snap.pause_reason)
               else "")
@@ -65,7 +63,9 @@ def _command(snap: Snapshot) -> str:
             f"{snap.follower_twist[1]:+.2f} rad/s**  \n"
             f"Lateral velocity not executable: **{snap.dropped_lateral:+.3f} m/s**  \n"
             f"Action (v_e, w_e, v_fx, v_fy, w_f): "
-            f"{', '.join(f'{v:+.2f}' for v in snap.command)}")
+            f"{', '.join(f'{v:+.2f}' for v in snap.command)}"
+            + (f"  \nMouse spring on the {md(snap.push.body)}: **{snap.push.newtons:.0f} N**"
+               if snap.push is not None else ""))
 
 
 def _drawing(self) -> str:
@@ -90,23 +90,3 @@ def text(self, snap: Snapshot) -> None:
     _write(self, "path_md", self.path_md, f"**{md(p.source)}**: {len(p)} waypoints, "
                                           f"{p.length:.2f} m, spacing {p.spacing:.3f} m")
     _write(self, "draw_md", self.draw_md, _drawing(self))
-
-
-def plots(self, h: np.ndarray) -> None:
-    """The CTE and HE plots of ``self`` (a ClientPanel): the last 30 s, at most 300
-    points."""
-    key = (len(h), float(h[-1, 0]) if len(h) else None)
-    if self._written.get("plots") == key:
-        return
-    self._written["plots"] = key
-    if len(h) < 2:
-        data = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
-        self.cte_plot.data = data
-        self.he_plot.data = data
-        return
-    h = h[h[:, 0] >= h[-1, 0] - PLOT_SECONDS]
-    if len(h) > PLOT_POINTS:
-        h = h[np.linspace(0, len(h) - 1, PLOT_POINTS).round().astype(int)]
-    t = h[:, 0]
-    self.cte_plot.data = (t, h[:, 1], np.abs(h[:, 3]))
-    self.he_plot.data = (t, h[:, 2], h[:, 4])

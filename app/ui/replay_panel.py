@@ -17,7 +17,8 @@ recorded qpos, errors, path, bumps and frictions) that it hands to ``show``, whi
 through the same scene code as the live simulation.
 While a replay is open the app should stop syncing live snapshots (``on_open`` /
 ``on_close``). The download buttons export the selected session as MCAP, ROS 1 bag or CSV
-and send the file to the browser; a session still being recorded is refused with a message.
+and send the file to the browser, which saves it at once (one click); a session still being
+recorded is refused with a message.
 
 Everything a browser sends is checked here: the session name must be one the server lists
 (plain ``*.session.jsonl`` regular files in the folder, no links), the file is read with a
@@ -114,6 +115,7 @@ class ReplayPanel:
         self.on_open = on_open or (lambda: None)
         self.on_close = on_close or (lambda: None)
         self.replay: Replay | None = None
+        self.name = ""  # the open session's file name
         self.cache: FrameCache | None = None
         self.t = 0.0
         self.speed = 1.0
@@ -176,6 +178,7 @@ class ReplayPanel:
         self.on_open()  # may refuse (a watcher cannot take over the shared scene)
         with self._lock:
             self.replay, self.cache = replay, FrameCache(replay)
+            self.name = Path(file).name
             self.t = replay.start
         self.slider.min, self.slider.max = replay.start, max(replay.duration,
                                                               replay.start + 0.02)
@@ -275,6 +278,6 @@ class ReplayPanel:
             data, name = export_bytes(file, fmt)
         finally:
             _EXPORT_LOCK.release()
-        if event.client is not None:
-            event.client.send_file_download(name, data)
+        if event.client is not None:  # saved at once: no second click on a link
+            event.client.send_file_download(name, data, save_immediately=True)
         self.status.content = f"Sent **{md(name)}** ({len(data) / 1e6:.1f} MB)."

@@ -319,8 +319,10 @@ class SimRunner(RunnerCommands):
                                        self.teleop)
 
     def history(self) -> np.ndarray:
-        """(N, 5): t, paper CTE, paper HE, geometric CTE, geometric HE (last 60 s)."""
-        return self.recent.errors()
+        """(N, len(COLUMNS)) of :mod:`app.ui.history`: t, paper CTE, paper HE, geometric
+        CTE, geometric HE, the robots' commanded and executed twists, the robot distance
+        and the payload on the bars (last 60 s)."""
+        return self.recent.rows()
 
     def trail(self) -> np.ndarray:
         """(N, 2): the payload's recent positions, 2 cm apart."""

@@ -18,6 +18,7 @@ import numpy as np
 import viser
 
 from app.model import scene as model_scene
+from app.sim.spring import BODIES, MAX_FORCE
 from app.ui.drawing import PathDrawer
 from app.ui.model_scene import ModelScene
 from app.ui.snapshot import Snapshot
@@ -31,6 +32,27 @@ MAX_PATH_SEGMENTS = 4000
 MAX_WAYPOINT_MARKS = 300
 TRAIL_PERIOD = 0.2  # s
 HANDLE_HEIGHT = 0.75  # m above the ground
+SPRING_COLOR = (220, 30, 200)
+FORCE_COLOR = (230, 40, 40)
+ARROW_M_PER_N = 0.01  # the force arrow's length: 80 N is 0.8 m
+
+
+def force_arrow(point: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Line segments (K, 2, 3) of an arrow for ``force`` (N) applied at ``point``, and the
+    arrow's tip."""
+    n = float(np.linalg.norm(force))
+    tip = point + force * ARROW_M_PER_N
+    if n < 1e-6:
+        return np.array([[point, point]], dtype=np.float32), tip
+    u = force / n
+    side = np.cross(u, (0.0, 0.0, 1.0))
+    if np.linalg.norm(side) < 1e-3:
+        side = np.cross(u, (1.0, 0.0, 0.0))
+    side /= np.linalg.norm(side)
+    head = min(0.08, 0.4 * n * ARROW_M_PER_N)
+    back = tip - head * u
+    segs = [[point, tip], [tip, back + 0.5 * head * side], [tip, back - 0.5 * head * side]]
+    return np.array(segs, dtype=np.float32), tip
 
 
 def _segments(points: np.ndarray, z: float, max_segments: int) -> np.ndarray:
@@ -41,6 +63,15 @@ def _segments(points: np.ndarray, z: float, max_segments: int) -> np.ndarray:
         pts = pts[idx]
     p3 = np.column_stack([pts, np.full(len(pts), z)])
     return np.stack([p3[:-1], p3[1:]], axis=1).astype(np.float32)
+
+
+def grabbable_geoms(view: ModelScene) -> dict[int, str]:
+    """The drawn geoms of the bodies the mouse spring may grab, with the body each belongs to
+    (a robot's wheel grabs that robot)."""
+    m = view.model
+    roots = {m.body(name).id: key for key, name in BODIES.items()}
+    return {g: roots[int(m.body_rootid[m.geom_bodyid[g]])] for g in view.geoms
+            if int(m.body_rootid[m.geom_bodyid[g]]) in roots}
 
 
 class SceneView:
@@ -55,7 +86,8 @@ class SceneView:
                     position=(0.0, 0.0, -0.001))
         self.bodies = ModelScene(server, model)
         self._payload_geom = self.bodies.model.geom("payload").id
-        self._announced = None  # the payload node last handed to on_payload_created
+        self.grabbable = grabbable_geoms(self.bodies)  # geom -> payload, ego or follower
+        self._announced: dict[int, object] = {}  # geom -> node last handed to on_body_created
         self.nearest = sc.add_icosphere("/nearest", radius=0.035, color=(220, 40, 40),
                                         position=(0.0, 0.0, 0.01))
         self.handle = sc.add_icosphere("/drive_handle", radius=0.07, color=HANDLE_COLOR,
@@ -66,7 +98,7 @@ class SceneView:
         self._trail_t = 0.0
         self._trail_n = None
         self._seq = -1
-        self._push_shown = False
+        self._push_label = None  # the force's label while a body is grabbed
         self._handle_visible = False
         self.updates = 0  # scene syncs that sent new poses
 
@@ -78,14 +110,21 @@ class SceneView:
     def _sync_bodies(self, snap: Snapshot) -> None:
         view = self.bodies
         view.set_geom_size("payload", np.asarray(snap.payload_size) / 2)
-        if self.payload is not self._announced:
-            self._announced = self.payload
-            self.on_payload_created(self.payload)
+        self.announce_grabbable()
         view.update(snap.qpos)
 
-    def on_payload_created(self, handle) -> None:
-        """Hook: the panels attach the mouse-spring drag here (the box is re-created when
-        its size changes)."""
+    def announce_grabbable(self) -> None:
+        """Hand every new node of a grabbable body to :meth:`on_body_created` (the payload's
+        box is re-created when its size changes)."""
+        for g, body in self.grabbable.items():
+            handle = self.bodies.handles[g]
+            if self._announced.get(g) is not handle:
+                self._announced[g] = handle
+                self.on_body_created(handle, body)
+
+    def on_body_created(self, handle, body: str) -> None:
+        """Hook: the app attaches the mouse-spring drag to each node of the payload and the
+        robots here (:class:`~app.ui.grab.Grabs`)."""
 
     def _sync_path(self, snap: Snapshot) -> None:
         if snap.path_version == self._path_version:
@@ -168,16 +207,30 @@ class SceneView:
                              thickness=0.015)
 
     def _sync_push(self, snap: Snapshot) -> None:
-        if snap.push is None:
-            if self._push_shown:
-                self.server.scene.remove_by_name("/push")
-                self._push_shown = False
+        """The mouse spring: a thin line from the grabbed point to the mouse, the applied
+        force as an arrow from the grabbed point, and its size in newtons."""
+        sc = self.server.scene
+        push = snap.push
+        if push is None:
+            if self._push_label is not None:
+                for name in ("/push/spring", "/push/force"):
+                    sc.remove_by_name(name)
+                self._push_label.remove()
+                self._push_label = None
             return
-        a, b = snap.push
-        self.server.scene.add_line_segments(
-            "/push", np.array([[a, b]], dtype=np.float32), colors=(220, 30, 200),
-            thickness=0.012)
-        self._push_shown = True
+        a, b = np.asarray(push.point), np.asarray(push.target)
+        sc.add_line_segments("/push/spring", np.array([[a, b]], dtype=np.float32),
+                             colors=SPRING_COLOR, thickness=0.006)
+        segs, tip = force_arrow(a, np.asarray(push.force))
+        sc.add_line_segments("/push/force", segs, colors=FORCE_COLOR, thickness=0.02)
+        n = push.newtons
+        text = f"{push.body}: {n:.0f} N" + (" (max)" if n >= MAX_FORCE - 0.5 else "")
+        if self._push_label is None:
+            self._push_label = sc.add_label("/push/label", text, position=tuple(tip),
+                                            anchor="bottom-left")
+        else:
+            self._push_label.text = text
+            self._push_label.position = tuple(tip)
 
     def force_resend(self) -> None:
         """Send everything again on the next sync (after showing another source)."""

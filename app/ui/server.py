@@ -27,9 +27,11 @@ from app.ui.access import DRIVER, VIEWER, Access, AccessConfig
 from app.ui.actions import Actions
 from app.ui.clients import ControlLock, NotInControl
 from app.ui.drawing import PathDrawer
+from app.ui.grab import Grabs
 from app.ui.handover import Holdings, inherited
 from app.ui.inbound import InboundGuard
 from app.ui.panels import HANDLE_RANGE, ClientPanel
+from app.ui.replay_view import ReplayView
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
 
@@ -74,6 +76,7 @@ class App:
         check_port_free(host, port)
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
                                 load_policy_async=load_policy_async, clock=clock)
+        self.replay_view = ReplayView()  # the banner and read-outs of a replay
         # Every run is recorded (any mode) into sessions_dir; None records nothing.
         self.sessions_dir = Path(sessions_dir) if sessions_dir else None
         self.recorder = None
@@ -103,7 +106,8 @@ class App:
         self.inbound = InboundGuard(self.server, may_upload=self.lock.is_owner,
                                     tell=self._tell)
         self.scene = SceneView(self.server, self.drawer, self.runner.world.model)
-        self.scene.on_payload_created = self._attach_push
+        self.grabs = Grabs(self.actions, self.holdings, tell=self._tell)
+        self.scene.on_body_created = self.grabs.attach
         self.panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
         self._click_cbs: dict[int, object] = {}
@@ -267,7 +271,9 @@ class App:
             self.recorder.attach(r.episode)
             return file
 
-        return self.runner.call(do)
+        file = self.runner.call(do)
+        self.replay_view.sessions_changed()  # every client's session list refreshes
+        return file
 
     # ------------------------------------------------------------------ other sources
     def pause_live_scene(self, owner: int | None = None, close=None) -> None:
@@ -281,8 +287,10 @@ class App:
     def resume_live_scene(self, owner: int | None = None) -> None:
         if owner is not None:
             if self.holdings.replay_holder not in (None, owner):
+                self.replay_view.closed(owner)
                 return  # another client's replay holds the scene now
             self.holdings.replay_closed(owner)
+            self.replay_view.closed(owner)
         with self._scene_lock:
             self.scene.force_resend()
         self._live_scene = True
@@ -291,6 +299,19 @@ class App:
         """Draw ``snap`` (a :class:`~app.ui.runner.Snapshot`, e.g. a replayed frame); with
         ``owner``, only while that client's replay holds the scene."""
         if owner is not None and (owner != self.holdings.replay_holder or self._live_scene):
+            return
+        with self._scene_lock:
+            self.scene.sync(snap)
+
+    def show_replay_frame(self, owner: int, name: str, replay, snap) -> None:
+        """Draw ``snap``, a frame of client ``owner``'s replay of session ``name``, while
+        that replay holds the scene; everyone's banner and the owner's read-outs and plots
+        follow it (:class:`~app.ui.replay_view.ReplayView`)."""
+        if owner != self.holdings.replay_holder or self._live_scene:
+            return
+        snap = self.replay_view.frame(owner, name, replay, snap)
+        if owner != self.holdings.replay_holder or self._live_scene:
+            self.replay_view.closed(owner)  # it closed meanwhile: no stale banner
             return
         with self._scene_lock:
             self.scene.sync(snap)
@@ -323,26 +344,9 @@ class App:
         except (NotInControl, ValueError, TypeError, IndexError):
             pass
 
-    def _attach_push(self, box) -> None:
-        @box.on_drag("left")
-        async def _(event) -> None:
-            self.on_payload_drag(event)
-
     def on_payload_drag(self, event) -> None:
-        """Dragging the payload pulls it with a spring (mjviser-style push by hand)."""
-        cid = event.client_id
-        try:
-            if event.phase == "start":
-                self.actions.push_start(cid, "payload", event.start_position)
-                self.holdings.spring(cid)
-            elif event.phase == "update":
-                if self.holdings.spring_holder == cid:
-                    self.actions.push_move(cid, event.end_position)
-            elif self.holdings.spring_holder == cid:
-                self.holdings.spring(None)
-                self.actions.push_end(cid)
-        except (NotInControl, ValueError, TypeError, IndexError):
-            pass
+        """A drag on the payload (any grabbable body: :class:`~app.ui.grab.Grabs`)."""
+        self.grabs.on_drag(event, "payload")
 
     # ------------------------------------------------------------------ UI thread
     def _ui_loop(self) -> None:

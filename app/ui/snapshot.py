@@ -14,6 +14,7 @@ import numpy as np
 
 from app.episode import Episode, EpisodeStep
 from app.paths import TrackedPath
+from app.sim.spring import SpringReading
 from app.ui.teleop import TeleopController
 
 
@@ -85,7 +86,7 @@ class Snapshot:
     teleop_max: tuple[float, float]
     follower_mode: str
     relative_twist: tuple[float, float, float]
-    push: tuple | None  # (grab point, target) in world coordinates while the mouse pushes
+    push: SpringReading | None  # the mouse spring while a body is grabbed
     message: str
 
 
@@ -125,6 +126,6 @@ def take_snapshot(seq: int, status: RunStatus, episode: Episode, last: EpisodeSt
         policy_error=status.policy_error, policy_source=status.policy_source,
         teleop_stick=teleop.stick, teleop_max=(teleop.config.max_v, teleop.config.max_w),
         follower_mode=teleop.follower_mode, relative_twist=teleop.relative,
-        push=(tuple(spring.point), tuple(spring.target)) if spring is not None else None,
+        push=spring.reading() if spring is not None else None,
         message=status.message,
     )
