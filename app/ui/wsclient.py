@@ -154,6 +154,7 @@ class ProbeClient:
         self.url = url
         self.widgets: dict[str, dict] = {}  # uuid -> {"type", "props"}
         self.notifications: list[dict] = []
+        self.downloads: list[dict] = []  # FileTransferStartDownload messages (no content)
         self.refused: int | None = None
         self.closed = threading.Event()
         self.connected = threading.Event()
@@ -197,6 +198,8 @@ class ProbeClient:
                 t = m.get("type", "")
                 if t == "NotificationShowMessage":
                     self.notifications.append(dict(m.get("props") or m))
+                elif t == "FileTransferStartDownload":
+                    self.downloads.append(dict(m))
                 elif t == "GuiUpdateMessage" and m.get("uuid") in self.widgets:
                     self.widgets[m["uuid"]]["props"].update(m.get("updates") or {})
                 elif t.startswith("Gui") and "uuid" in m and isinstance(m.get("props"), dict):
@@ -233,6 +236,16 @@ class ProbeClient:
         """A button (``value`` True) or a button group's option (``value`` its text)."""
         kind = "GuiButtonMessage" if value is True else "GuiButtonGroupMessage"
         self.set_value(label, value, kind)
+
+    def drag(self, node: str, phase: str, start, end, modifier: str | None = None) -> None:
+        """A left-button drag on scene node ``node``, as a browser sends it (``phase``:
+        start, update or end; ``start``: the grabbed point, ``end``: the pointer, both in
+        world coordinates)."""
+        self.send({"type": "SceneNodeDragMessage", "phase": phase, "name": node,
+                   "instance_index": None, "start_position": [float(v) for v in start],
+                   "start_screen_pos": [0.0, 0.0], "end_position": [float(v) for v in end],
+                   "end_screen_pos": [0.0, 0.0], "button": "left", "modifier": modifier,
+                   "owner": ""})
 
     def upload(self, label: str, name: str, parts: list[bytes], declared: int | None = None,
                transfer: str = "t1") -> None:

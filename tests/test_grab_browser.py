@@ -1,0 +1,114 @@
+"""Issue 13 in a real headless Chromium (Debian's, through Playwright): a Ctrl-drag on a
+robot grabs it with the spring and pulls it, mouse-up lets go; while another client
+replays a session, the browser shows the replay banner; a download is saved on one click.
+The physics runs on a clock only the test moves."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import playwright.sync_api as playwright_api
+import pytest
+
+from app.paths import TrackedPath, save_path, straight
+from app.ui.server import App
+from app.ui.wsclient import ProbeClient
+from tests.support import FakeClock, advance_runner, wait_for
+from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, to_pixel
+
+
+@pytest.fixture()
+def app(tmp_path):
+    paths_dir = tmp_path / "paths"
+    paths_dir.mkdir()
+    save_path(paths_dir / "straight_5m.csv", straight(5.0))
+    sys.setswitchinterval(0.001)
+    a = App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
+            policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
+            verbose=False, load_policy_async=False, clock=FakeClock(),
+            sessions_dir=str(tmp_path / "sessions")).start()
+    yield a
+    a.stop()
+
+
+def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
+    runner, clock = app.runner, app.runner.clock
+    runner.set_mode("baseline").result(5)  # a short recorded run to replay
+    runner.play().result(5)
+    advance_runner(runner, clock, 1.0)
+    runner.pause().result(5)
+    runner.place_at_start().result(5)
+    session = app.recorder.file.name
+    app.new_recording()
+    with playwright_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        other = None
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(app.url)
+            page.get_by_text("You have control").wait_for(timeout=60_000)
+            a_id = app.lock.owner
+            close = page.locator("#webgl-software-rendering .mantine-Notification-closeButton")
+            if close.count():
+                close.click()
+            app.actions.set_mode(a_id, "idle")  # nothing drives: only the spring moves it
+            app.actions.play(a_id)
+            cam = app.panels[a_id].client.camera
+            e0 = runner.world.state().ego.copy()
+            cam.position = (e0[0] + 0.3, e0[1] - 2.2, 1.0)
+            cam.look_at = (e0[0] + 0.3, e0[1], 0.35)
+            wait_for(lambda: abs(cam.position[1] - (e0[1] - 2.2)) < 1e-3
+                     and abs(cam.position[2] - 1.0) < 1e-3, what="the browser's camera")
+            canvas = page.locator(CANVAS)
+            wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2,
+                     what="the camera to report the canvas size")
+            box = canvas.bounding_box()
+            views = app.scene.bodies
+            torso = views.model.geom("ego/base_link_body_visual").id
+            u0, v0 = to_pixel(cam, views.data.geom_xpos[torso])
+
+            # 1. Ctrl-drag the ego forward (screen right is +x, its heading) and hold.
+            page.mouse.move(box["x"] + u0, box["y"] + v0)
+            page.keyboard.down("Control")
+            page.mouse.down()
+            page.mouse.move(box["x"] + u0 + 160, box["y"] + v0, steps=8)
+            wait_for(lambda: runner.snapshot.push is not None
+                     and runner.snapshot.push.target[0] > e0[0] + 0.2, what="the grab")
+            assert runner.snapshot.push.body == "ego" and app.holdings.spring_holder == a_id
+            advance_runner(runner, clock, 2.0)
+            assert runner.world.state().ego[0] - e0[0] > 0.03  # pulled forward
+            assert 0 < runner.snapshot.push.newtons <= 80.0 + 1e-6
+            page.mouse.up()
+            page.keyboard.up("Control")
+            wait_for(lambda: runner.snapshot.push is None, what="mouse-up to let go")
+            advance_runner(runner, clock, 0.1)
+            assert not runner.world.data.xfrc_applied.any()
+
+            # 2. Another client takes control and replays the session: the banner shows.
+            other = ProbeClient(app.ws_url())
+            wait_for(lambda: len(other.widgets) > 50, what="the other client's GUI")
+            other.click("Take control")
+            wait_for(lambda: app.lock.owner != a_id, what="the take-over")
+            other.set_value("Session", session, "GuiDropdownMessage")
+            wait_for(lambda: app.panels[app.lock.owner].replay.file_dd.value == session,
+                     what="its pick")
+            other.click("Open")
+            page.get_by_text(f"Replay of {session} at t =").wait_for(timeout=30_000)
+
+            # 3. One click on CSV saves the file (no notification link to click).
+            page.get_by_role("tab", name="Sessions").click()
+            page.get_by_role("combobox", name="Session").click()
+            page.get_by_role("option", name=session).click()
+            wait_for(lambda: app.panels[a_id].replay.file_dd.value == session,
+                     what="the browser's pick")
+            with page.expect_download(timeout=30_000) as download:
+                page.get_by_role("button", name="CSV", exact=True).click()
+            assert download.value.suggested_filename.endswith(".csv")
+            other.click("Playback", "Close")
+            page.get_by_text("Replay of").wait_for(state="hidden", timeout=30_000)
+            assert np.isfinite(runner.world.state().ego).all() and not app.ui_errors
+        finally:
+            if other is not None:
+                other.close()
+            browser.close()
