@@ -21,7 +21,8 @@ from app.ui.history import COL
 PLOT_SECONDS = 30.0
 PLOT_POINTS = 300
 BLUE, ORANGE, GREEN, PURPLE = "#2a6fdb", "#e8743b", "#2e9e57", "#8a4fd0"
-DASH = (6.0, 4.0)  # commanded: dashed; executed: solid
+LIGHT_BLUE, LIGHT_ORANGE = "#93b4ee", "#f2b48f"  # commanded: lighter and dashed
+DASH = (6.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class Line:
     color: str
     dashed: bool = False
     absolute: bool = False  # plot |value| (the signed geometric CTE next to the paper's)
+    scale: float = 1.0  # shown as value * scale (centimetres of slip)
 
 
 @dataclass(frozen=True)
@@ -47,23 +49,24 @@ PLOTS = (
     Plot("he", "Tracking", "Heading error (rad)", (
         Line("paper", "paper_he", BLUE), Line("geometric", "geo_he", ORANGE))),
     Plot("v", "Twists", "Forward speed (m/s)", (
-        Line("ego cmd", "cmd_ego_v", BLUE, dashed=True), Line("ego", "exec_ego_v", BLUE),
-        Line("follower cmd", "cmd_follower_v", ORANGE, dashed=True),
+        Line("ego cmd", "cmd_ego_v", LIGHT_BLUE, dashed=True), Line("ego", "exec_ego_v", BLUE),
+        Line("follower cmd", "cmd_follower_v", LIGHT_ORANGE, dashed=True),
         Line("follower", "exec_follower_v", ORANGE))),
     Plot("w", "Twists", "Yaw rate (rad/s)", (
-        Line("ego cmd", "cmd_ego_w", BLUE, dashed=True), Line("ego", "exec_ego_w", BLUE),
-        Line("follower cmd", "cmd_follower_w", ORANGE, dashed=True),
+        Line("ego cmd", "cmd_ego_w", LIGHT_BLUE, dashed=True), Line("ego", "exec_ego_w", BLUE),
+        Line("follower cmd", "cmd_follower_w", LIGHT_ORANGE, dashed=True),
         Line("follower", "exec_follower_w", ORANGE))),
     Plot("distance", "Pair", f"Robot distance (m; the run ends outside "
                              f"{DISTANCE_LIMITS[0]:g}-{DISTANCE_LIMITS[1]:g})", (
         Line("distance", "distance", GREEN),)),
-    Plot("slip", "Pair", "Payload on the bars (m from the middle)", (
-        Line("along", "slip_along", PURPLE), Line("across", "slip_across", GREEN))),
+    Plot("slip", "Pair", "Payload on the bars (cm from the middle)", (
+        Line("along", "slip_along", PURPLE, scale=100.0),
+        Line("across", "slip_across", GREEN, scale=100.0))),
 )
 TABS = {"Tracking": viser.Icon.CHART_LINE, "Twists": viser.Icon.STEERING_WHEEL,
         "Pair": viser.Icon.ARROWS_HORIZONTAL}
 HINTS = {"Twists": "Dashed: what the controller commanded; solid: what the firmware executed "
-                   "after its acceleration ramp.",
+                   "after its acceleration ramp (the two differ while it ramps).",
          "Pair": "The payload's centre relative to the middle of the two robots (along: "
                  "towards the ego); it moves when the payload slips on the bars."}
 
@@ -121,9 +124,12 @@ def update(self, rows: np.ndarray) -> None:
         h = h[np.linspace(0, len(h) - 1, PLOT_POINTS).round().astype(int)]
     t = h[:, 0]
     for plot in PLOTS:
-        cols = [h[:, COL[line.column]] for line in plot.lines]
-        self.plots[plot.key].data = (t, *(np.abs(c) if line.absolute else c
-                                          for c, line in zip(cols, plot.lines, strict=True)))
+        self.plots[plot.key].data = (t, *(_values(h, line) for line in plot.lines))
+
+
+def _values(rows: np.ndarray, line: Line) -> np.ndarray:
+    v = rows[:, COL[line.column]] * line.scale
+    return np.abs(v) if line.absolute else v
 
 
 __all__ = ["PLOTS", "Plot", "Line", "build", "update", "PLOT_SECONDS", "PLOT_POINTS"]
