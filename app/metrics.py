@@ -54,6 +54,11 @@ class _Running:
         self.sum_sq += x * x
         self.max_abs = max(self.max_abs, abs(x))
 
+    def add_many(self, x: np.ndarray) -> None:
+        if len(x):
+            self.sum_sq += float(np.dot(x, x))
+            self.max_abs = max(self.max_abs, float(np.abs(x).max()))
+
     def rmse(self, n: int) -> float:
         return math.sqrt(self.sum_sq / n) if n else math.nan
 
@@ -86,6 +91,20 @@ class TrackingMetrics:
         self.samples += 1
         self.last = sample
         return sample
+
+    def add_many(self, t, paper_cte, paper_he, geo_cte, geo_he) -> None:
+        """:meth:`add` for arrays of steps at once (a recording being replayed)."""
+        cols = {"paper_cte": np.asarray(paper_cte, dtype=float),
+                "paper_he": np.asarray(wrap_angle(np.asarray(paper_he, dtype=float))),
+                "geo_cte": np.asarray(geo_cte, dtype=float),
+                "geo_he": np.asarray(wrap_angle(np.asarray(geo_he, dtype=float)))}
+        n = len(cols["paper_cte"])
+        if n == 0:
+            return
+        for name in _FIELDS:
+            self._acc[name].add_many(cols[name])
+        self.samples += n
+        self.last = ErrorSample(float(np.asarray(t)[-1]), *(float(cols[k][-1]) for k in _FIELDS))
 
     def summary(self) -> dict[str, float | int]:
         """``cte_rmse, he_rmse, cte_max, he_max`` (paper metric), the ``geo_`` versions and

@@ -6,6 +6,7 @@ The physics runs on a clock only the test moves."""
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 import playwright.sync_api as playwright_api
@@ -56,13 +57,17 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             app.actions.play(a_id)
             cam = app.panels[a_id].client.camera
             e0 = runner.world.state().ego.copy()
+            t_set = time.time()
             cam.position = (e0[0] + 0.3, e0[1] - 2.2, 1.0)
             cam.look_at = (e0[0] + 0.3, e0[1], 0.35)
-            wait_for(lambda: abs(cam.position[1] - (e0[1] - 2.2)) < 1e-3
+            wait_for(lambda: cam.update_timestamp > t_set
+                     and abs(cam.position[1] - (e0[1] - 2.2)) < 1e-3
                      and abs(cam.position[2] - 1.0) < 1e-3, what="the browser's camera")
             canvas = page.locator(CANVAS)
             wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2,
                      what="the camera to report the canvas size")
+            page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
+                          "requestAnimationFrame(r)))")  # drawn from the new camera
             box = canvas.bounding_box()
             views = app.scene.bodies
             torso = views.model.geom("ego/base_link_body_visual").id

@@ -124,8 +124,8 @@ def test_replay_banner_plots_session_lists_and_one_click_downloads(recording):
         a.set_value("Session", session, "GuiDropdownMessage")
         wait_for(lambda: app.panels[a_id].replay.file_dd.value == session, what="A's pick")
         a.click("Open")
-        wait_for(lambda: banner(b), what="B's replay banner")
-        assert f"Replay of {md(session)} at t = " in banner(b) and banner(a)
+        wait_for(lambda: banner(b) and banner(a), what="the replay banner on both clients")
+        assert f"Replay of {md(session)} at t = " in banner(b)
         rp = app.panels[a_id].replay
         replay = Replay.load(app.sessions_dir / session)
         t1 = 1.0
@@ -157,3 +157,18 @@ def test_replay_banner_plots_session_lists_and_one_click_downloads(recording):
     finally:
         a.close()
         b.close()
+
+
+def test_metrics_of_many_steps_at_once_match_one_by_one():
+    from app.metrics import TrackingMetrics
+
+    rng = np.random.default_rng(3)
+    rows = rng.normal(0.0, 2.0, size=(200, 5))  # heading errors beyond pi get wrapped
+    one, many = TrackingMetrics(), TrackingMetrics()
+    for r in rows:
+        one.add(*r)
+    many.add_many(*rows[:120].T)
+    many.add_many(*rows[120:].T)
+    many.add_many(*rows[:0].T)
+    assert many.summary() == pytest.approx(one.summary())
+    assert many.last == one.last

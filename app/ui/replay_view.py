@@ -135,9 +135,9 @@ class ReplayView:
         if a.metrics is None or a.fed[0] != start or a.fed[1] > i + 1:
             a.metrics, a.fed = TrackingMetrics(), (start, start)
         s = a.replay.session
-        for k in range(a.fed[1], i + 1):
-            e = s.errors[k]
-            a.metrics.add(float(s.t[k]), float(e[0]), float(e[1]), float(e[2]), float(e[3]))
+        new = slice(a.fed[1], i + 1)
+        e = s.errors[new]
+        a.metrics.add_many(s.t[new], e[:, 0], e[:, 1], e[:, 2], e[:, 3])
         a.fed = (start, max(a.fed[1], i + 1))
         return a.metrics.summary()
 
