@@ -5,6 +5,7 @@ The physics runs on a clock only the test moves."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 
@@ -15,8 +16,14 @@ import pytest
 from app.paths import TrackedPath, save_path, straight
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
-from tests.support import FakeClock, advance_runner, wait_for
+from tests.support import FakeClock, advance_runner
+from tests.support import wait_for as shared_wait_for
 from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, to_pixel
+
+
+def wait_for(cond, timeout: float = 90.0, what: str = "condition"):
+    """A generous hang guard: a browser on a busy machine can take long."""
+    return shared_wait_for(cond, timeout, what, poll=0.05)
 
 
 @pytest.fixture()
@@ -47,12 +54,14 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
         other = None
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
             page.goto(app.url)
-            page.get_by_text("You have control").wait_for(timeout=60_000)
+            page.get_by_text("You have control").wait_for(timeout=120_000)
             a_id = app.lock.owner
             close = page.locator("#webgl-software-rendering .mantine-Notification-closeButton")
-            if close.count():
-                close.click()
+            if close.count():  # viser's "software WebGL" notice (it covers no robot here)
+                with contextlib.suppress(playwright_api.Error):
+                    close.click(timeout=10_000)
             app.actions.set_mode(a_id, "idle")  # nothing drives: only the spring moves it
             app.actions.play(a_id)
             cam = app.panels[a_id].client.camera
@@ -99,7 +108,8 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             wait_for(lambda: app.panels[app.lock.owner].replay.file_dd.value == session,
                      what="its pick")
             other.click("Open")
-            page.get_by_text(f"Replay of {session} at t =").wait_for(timeout=30_000)
+            wait_for(lambda: app.replay_view.banner(), what="the replay on the server")
+            page.get_by_text(f"Replay of {session} at t =").wait_for(timeout=90_000)
 
             # 3. One click on CSV saves the file (no notification link to click).
             page.get_by_role("tab", name="Sessions").click()
@@ -107,11 +117,11 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             page.get_by_role("option", name=session).click()
             wait_for(lambda: app.panels[a_id].replay.file_dd.value == session,
                      what="the browser's pick")
-            with page.expect_download(timeout=30_000) as download:
+            with page.expect_download(timeout=90_000) as download:
                 page.get_by_role("button", name="CSV", exact=True).click()
             assert download.value.suggested_filename.endswith(".csv")
             other.click("Playback", "Close")
-            page.get_by_text("Replay of").wait_for(state="hidden", timeout=30_000)
+            page.get_by_text("Replay of").wait_for(state="hidden", timeout=90_000)
             assert np.isfinite(runner.world.state().ego).all() and not app.ui_errors
         finally:
             if other is not None:

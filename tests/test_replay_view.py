@@ -132,6 +132,8 @@ def test_replay_banner_plots_session_lists_and_one_click_downloads(recording):
         rp.seek(t1)
         i = replay.index_at(t1)
         wait_for(lambda: f"at t = {replay.times[i]:.1f} s" in banner(b), what="the banner's t")
+        # ... and in the scene (a kiosk view without panels), as plain text
+        assert app.scene._caption.text == f"Replay of {session} at t = {replay.times[i]:.1f} s"
 
         # A's plots and metrics follow the replay's time; B's stay live.
         pa, pb = app.panels[a_id], app.panels[b_id]
@@ -151,6 +153,7 @@ def test_replay_banner_plots_session_lists_and_one_click_downloads(recording):
         # Closed: the banner goes for everyone, A's plots are live again.
         rp._on_playback("Close")
         wait_for(lambda: not banner(b) and not banner(a), what="the banner to go")
+        assert app.scene._caption is None
         pa.sync(runner.snapshot, force=True, history=runner.history())
         assert pa.cte_plot.data[0][-1] == pytest.approx(live_t)
         assert not app.ui_errors

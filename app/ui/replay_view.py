@@ -185,6 +185,7 @@ def build_sessions(panel, gui) -> None:
     def new_recording(cid, event) -> None:
         panel.actions.lock.check(cid)
         file = app.new_recording()  # every client's list refreshes (sync_panel)
+        panel.replay.refresh()  # this one's at once
         panel.notify("Recording", f"now recording to {file.name}", color="green")
 
     panel.new_rec.on_click(panel._guard(new_recording))

@@ -22,6 +22,7 @@ from app.sim.spring import BODIES, MAX_FORCE
 from app.ui.drawing import PathDrawer
 from app.ui.model_scene import ModelScene
 from app.ui.snapshot import Snapshot
+from app.ui.text import plain
 
 PATH_COLOR = (40, 110, 220)
 DRAFT_COLOR = (230, 60, 60)
@@ -99,6 +100,7 @@ class SceneView:
         self._trail_n = None
         self._seq = -1
         self._push_label = None  # the force's label while a body is grabbed
+        self._caption = None
         self._handle_visible = False
         self.updates = 0  # scene syncs that sent new poses
 
@@ -231,6 +233,22 @@ class SceneView:
         else:
             self._push_label.text = text
             self._push_label.position = tuple(tip)
+
+    def caption(self, text: str | None, position=(0.0, 0.0, 1.0)) -> None:
+        """A line of plain text in the scene above ``position`` (e.g. "Replay of ..." for a
+        kiosk view without panels); None removes it."""
+        if text is None:
+            if self._caption is not None:
+                self._caption.remove()
+                self._caption = None
+            return
+        text, pos = plain(text), tuple(float(v) for v in position)
+        if self._caption is None:
+            self._caption = self.server.scene.add_label("/caption", text, position=pos,
+                                                        anchor="bottom-center")
+        else:
+            self._caption.text = text
+            self._caption.position = pos
 
     def force_resend(self) -> None:
         """Send everything again on the next sync (after showing another source)."""

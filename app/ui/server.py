@@ -292,6 +292,7 @@ class App:
             self.holdings.replay_closed(owner)
             self.replay_view.closed(owner)
         with self._scene_lock:
+            self.scene.caption(None)
             self.scene.force_resend()
         self._live_scene = True
 
@@ -305,16 +306,18 @@ class App:
 
     def show_replay_frame(self, owner: int, name: str, replay, snap) -> None:
         """Draw ``snap``, a frame of client ``owner``'s replay of session ``name``, while
-        that replay holds the scene; everyone's banner and the owner's read-outs and plots
-        follow it (:class:`~app.ui.replay_view.ReplayView`)."""
+        that replay holds the scene, with a caption in the scene; everyone's banner and the
+        owner's read-outs and plots follow it (:class:`~app.ui.replay_view.ReplayView`)."""
         if owner != self.holdings.replay_holder or self._live_scene:
             return
         snap = self.replay_view.frame(owner, name, replay, snap)
-        if owner != self.holdings.replay_holder or self._live_scene:
-            self.replay_view.closed(owner)  # it closed meanwhile: no stale banner
-            return
-        with self._scene_lock:
+        with self._scene_lock:  # (resume_live_scene lets go of the holder before it locks)
+            if owner != self.holdings.replay_holder or self._live_scene:
+                self.replay_view.closed(owner)  # it closed meanwhile: no stale banner
+                return
             self.scene.sync(snap)
+            self.scene.caption(f"Replay of {name} at t = {snap.time:.1f} s",
+                               snap.payload_pos + (0.0, 0.0, 0.6))
 
     # ------------------------------------------------------------------ drags
     def _attach_drive_handle(self) -> None:
