@@ -121,7 +121,11 @@ def paper_node_follower_speed(ego, follower, rel) -> float:
     +/-1 m/s); the paper's training environment clamped it to +/-0.5 m/s, and a policy
     trained with that clamp learns to lean on it: in the node it then drives the follower
     faster than in training (measured here: CTE RMSE 0.032 in training's loop, 0.135 in
-    the node). It is singular where cos d + sin(-d) = 0 (d = 135 deg), where this returns 0.
+    the node). It is singular where cos d + sin(-d) = 0, at d = 45 deg and -135 deg (not at
+    135 deg as DESIGN.md has it), where this returns 0. A left turn brings d towards 45 deg:
+    in a steady turn of radius R with the robots 0.55 m apart, d = 2 asin(0.275 / R), which is
+    40 deg at the drawing tool's 0.8 m (an error in v_fx + v_fy is multiplied by 7 there)
+    and 45 deg at 0.72 m: the node cannot drive a tighter left turn at all.
     """
     xe, ye, yaw_e = ego
     xf, yf, yaw_f = follower

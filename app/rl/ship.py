@@ -39,7 +39,14 @@ LAYOUT_LIMITS = {
         "cannot steer back from a known side: an offset that builds up on a long arc (a "
         "heading lag of a few hundredths of a radian) is not corrected, which is where its "
         "CTE is largest (Table I's constant-curvature paths, the paper's own 0.23-0.28 m "
-        "there). The preview layout adds the signed error and the path ahead for that reason."),
+        "there). The preview layout adds the signed error and the path ahead for that reason. "
+        "Second, the node's follower formula ((v_fx + v_fy) - (B + D)) / (cos d - sin d) is "
+        "singular at d = yaw_e - yaw_f = 45 deg, and a left turn of radius R holds d = "
+        "2 asin(0.275 / R): 40 deg at the app's 0.8 m minimum radius, where any error in the "
+        "policy's v_fx + v_fy is multiplied by 7 in the follower's speed (the robot distance "
+        "then leaves its limits, which ends most of this layout's left U-turns at 0.8 m), and "
+        "45 deg at 0.72 m, tighter than which the node cannot drive a left turn at all. Right "
+        "turns move d away from the singularity."),
 }
 
 
