@@ -30,6 +30,8 @@ def _bench(argv: list[str]) -> int:
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--ui", action="store_true", help="benchmark the web app with clients")
     p.add_argument("--clients", type=int, default=4)
+    p.add_argument("--mode", choices=("policy", "baseline", "manual"), default="baseline",
+                   help="--ui: the controller in charge (default baseline)")
     p.add_argument("--train", action="store_true", help="benchmark the training env")
     p.add_argument("--backend", choices=("mujoco", "warp"), default="mujoco",
                    help="--train: physics engine")
@@ -42,7 +44,8 @@ def _bench(argv: list[str]) -> int:
     if args.ui:
         from app.ui.bench import ui_bench
 
-        result = ui_bench(clients=args.clients, seconds=max(args.seconds, 30.0))
+        result = ui_bench(clients=args.clients, seconds=max(args.seconds, 30.0),
+                          mode=args.mode)
     elif args.train:
         from app.rl.bench import train_bench
 

@@ -107,6 +107,7 @@ SESSION_MAX_BYTES = 2_000_000_000  # a session `export` reads
 POLICY_MAX_BYTES = 200_000_000  # a TorchScript policy file
 TEXT_MAX_CHARS = 200  # a line of user text shown in the GUI
 NAME_MAX_CHARS = 64  # a file name shown or saved
+CLIENT_NAME_MAX_CHARS = 24  # what a browser's user calls themselves ("amber otter")
 
 
 def choose(value, options: Iterable[str], what: str) -> str:
@@ -122,4 +123,5 @@ def choose(value, options: Iterable[str], what: str) -> str:
 __all__ = ["LIMITS", "Limit", "LimitError", "choose", "WORLD_RADIUS", "PATH_MIN_LENGTH",
            "PATH_MAX_LENGTH", "PATH_MAX_GAP", "MIN_TURN_RADIUS", "UPLOAD_MAX_BYTES",
            "MAX_UPLOADS_IN_FLIGHT", "SESSION_MAX_BYTES_UI", "SESSION_MAX_BYTES",
-           "POLICY_MAX_BYTES", "TEXT_MAX_CHARS", "NAME_MAX_CHARS"]
+           "POLICY_MAX_BYTES", "TEXT_MAX_CHARS", "NAME_MAX_CHARS",
+           "CLIENT_NAME_MAX_CHARS"]

@@ -20,13 +20,14 @@ from app.paths import PathError, TrackedPath, parse_path_text, sanitize_path_nam
 from app.paths import save_path as _save_path
 from app.paths.checks import check_user_path, prepare_user_path
 from app.safefiles import safe_filename
+from app.ui import payload_form
 from app.ui.clients import ControlLock
 from app.ui.drawing import SPACINGS, PathDrawer
 from app.ui.runner import RunnerError, SimRunner
 
 RESULT_TIMEOUT = 5.0
 LISTED_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}\.csv$")  # what paths/ lists
-PAYLOADS = ("S1", "S2", "custom")
+PAYLOADS = payload_form.CHOICES
 ROBOTS = ("ego", "follower", "both")
 T = TypeVar("T")
 
@@ -80,6 +81,7 @@ class Actions:
         self.place_bump_armed: int | None = None  # client whose next click places a bump
         self.paths_version = 0  # bumps when a path is saved (the panels refresh their list)
         self.path_notes: list[str] = []  # what was done to the last loaded or uploaded path
+        self.demo = None  # the app's DemoLoop (app.ui.demo), when there is one
 
     def _wait(self, fut):
         try:
@@ -124,6 +126,14 @@ class Actions:
     @in_control
     def reset(self, cid: int) -> None:
         self._wait(self.runner.reset())
+
+    @in_control
+    def set_demo(self, cid: int, on=None, cycle=None) -> None:
+        """Demo mode on or off (looping the path), cycling through paths/ or not."""
+        if self.demo is None:
+            raise UserError("demo mode is not available here")
+        self._wait(self.demo.set(on=None if on is None else bool(on),
+                                 cycle=None if cycle is None else bool(cycle)))
 
     @in_control
     def set_speed(self, cid: int, speed) -> float:
@@ -347,18 +357,23 @@ class Actions:
         return v
 
     @in_control
-    def set_payload(self, cid: int, name: str, size=None, mass=None) -> None:
+    def set_payload(self, cid: int, name: str, size=None, mass=None) -> str:
+        """The payload ``name``, with the form's ``size`` and ``mass`` when given: edited
+        values are applied (a custom payload then); returns a note saying so, or ""."""
         name = _choose(name, PAYLOADS, "payload")
-        if name in ("S1", "S2"):
+        if name in ("S1", "S2") and size is None and mass is None:
             self._wait(self.runner.set_payload(name))
-            return
+            return ""
         vals = list(size) if isinstance(size, list | tuple) else []
         if len(vals) != 3:
             raise UserError("payload size: need 3 numbers (x, y, z)")
         sz = tuple(_num(v, k) for v, k in zip(
             vals, ("payload_length", "payload_width", "payload_height"), strict=True))
         m = _num(mass, "payload_mass")
-        self._wait(self.runner.set_payload(None, size=sz, mass=m))
+        preset = payload_form.exact(sz, m)
+        self._wait(self.runner.set_payload(preset) if preset
+                   else self.runner.set_payload(None, size=sz, mass=m))
+        return payload_form.resolve(name, sz, m)
 
     @in_control
     def set_leg_height(self, cid: int, height, robot: str = "both") -> None:

@@ -1,12 +1,16 @@
-"""``python -m app bench --ui --clients N``: the web app under N real websocket clients.
+"""``python -m app bench --ui --clients N --mode M``: the web app under N real websocket
+clients, with controller M (policy, baseline or manual).
 
 The app runs in this process (physics thread, UI thread, viser's event loop) on a free
-port, with the baseline controller at 1x speed on the gradual sine. The clients run in a
-separate process (:mod:`app.ui.wsclient`), so their decoding does not compete for this
-process's GIL: they connect like a browser, decode every frame, and count the frames that
-move a robot or the payload. Reported: the fraction of control periods that missed their
-wall-clock deadline, scene updates per second per client (min and mean), and the physics
-thread's CPU time over wall time.
+port, at 1x speed on the gradual sine, in demo mode without a pause between laps (so a lap
+that ends does not end the measurement). ``policy`` runs the app's default policy;
+``manual`` drives the pair as a held key would, re-sending the drive every 0.1 s. The
+clients run in a separate process (:mod:`app.ui.wsclient`), so their decoding does not
+compete for this process's GIL: they connect like a browser, decode every frame, and count
+the frames that move a robot or the payload. Reported: the fraction of control periods
+that missed their wall-clock deadline, the real-time factor (simulated time over wall
+time), scene updates per second per client (min and mean), and the physics thread's CPU
+time over wall time.
 """
 
 from __future__ import annotations
@@ -15,29 +19,58 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 from app.paths import TrackedPath
+from app.sim.world import CONTROL_DT
 
 ROOT = Path(__file__).resolve().parents[2]
 TARGET_MISSED = 0.01
 TARGET_UPDATES = 30.0
+MODES = ("policy", "baseline", "manual")
+DRIVE_PERIOD = 0.1  # s between re-sent manual drives (the teleop timeout is 0.5 s)
+
+
+def _drive_while(runner, stop: threading.Event) -> None:
+    """Hold the stick forward, slightly left, as a held key or the /teleop page would."""
+    while not stop.wait(DRIVE_PERIOD):
+        runner.teleop_drive(1.0, 0.2)
+
+
+def _start(app, mode: str, stop: threading.Event) -> None:
+    """Put ``mode`` in charge and run (manual: held on a thread until ``stop``)."""
+    runner = app.runner
+    if mode == "manual":
+        runner.set_mode("manual").result(5)
+        runner.play().result(5)
+        threading.Thread(target=_drive_while, args=(runner, stop), daemon=True,
+                         name="bench-drive").start()
+        return
+    app.demo.pause_s = 0.0
+    app.demo.set(on=True, controller=mode).result(5)
+    if runner.snapshot.mode != mode:
+        raise RuntimeError(f"bench: the {mode} controller is not available "
+                           f"({runner.snapshot.policy_error})")
 
 
 def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
-             warmup: float = 3.0) -> dict:
-    from app.ui.server import App
+             warmup: float = 3.0, mode: str = "baseline") -> dict:
+    from app.ui.server import DEFAULT_POLICY, App
 
+    if mode not in MODES:
+        raise ValueError(f"--mode: expected one of {', '.join(MODES)}, got {mode!r}")
     sys.setswitchinterval(0.001)
     path_file = path or str(ROOT / "paths" / "gradual_sine.csv")
-    app = App(TrackedPath.from_file(path_file), port=0, policy_file=None, verbose=False,
+    policy = str(ROOT / DEFAULT_POLICY) if mode == "policy" else None
+    app = App(TrackedPath.from_file(path_file), port=0, policy_file=policy, verbose=False,
               load_policy_async=False, paths_dir=str(ROOT / "paths")).start()
     proc = None
+    stop_drive = threading.Event()
     try:
         runner = app.runner
-        runner.set_mode("baseline").result(5)
-        runner.play().result(5)
+        _start(app, mode, stop_drive)
         env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get(
             "PYTHONPATH", ""))
         proc = subprocess.Popen(
@@ -62,6 +95,9 @@ def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
             "controller": snap.mode,
             "speed": snap.speed,
             "control_periods": stats["steps"],
+            "realtime_factor": round(stats["steps"] * CONTROL_DT / stats["wall_s"], 4)
+            if stats["wall_s"] > 0 else 0.0,
+            "laps": app.demo.state.laps + app.demo.state.restarts,
             "missed_deadlines": stats["missed"],
             "missed_deadline_fraction": round(stats["missed_deadline_fraction"], 5),
             "max_lateness_ms": round(stats["max_lateness_ms"], 2),
@@ -80,6 +116,7 @@ def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
                             and min(rates) >= TARGET_UPDATES and not res["errors"])
         return result
     finally:
+        stop_drive.set()
         if proc is not None and proc.poll() is None:
             proc.kill()
             proc.wait(5)

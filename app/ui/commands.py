@@ -19,6 +19,7 @@ from app.model import dimensions as D
 from app.model import scene as model_scene
 from app.paths import TrackedPath
 from app.sim.world import ROBOTS
+from app.ui import payload_form
 
 if TYPE_CHECKING:
     from app.ui.runner import SimRunner
@@ -122,9 +123,15 @@ class RunnerCommands:
             if isinstance(r.controllers["baseline"], BaselineController):
                 r.controllers["baseline"].path = path
             r.status.path_version += 1
+            cleared = len(r.world.bumps)
+            if cleared:  # they were placed across the old path
+                r.world.clear_bumps()
+                r.episode.event("bumps_cleared")
             if place:
                 r.reset_to_start("New path: press Play")
-            r.status.message = f"Path: {path.source}"
+            r.status.message = f"Path: {path.source}" + (
+                f" (its {cleared} bump{'s' if cleared > 1 else ''} cleared)" if cleared
+                else "")
         return self.submit(do)
 
     # -------------------------------------------------------------------- disturbances
@@ -151,9 +158,13 @@ class RunnerCommands:
 
         def do(r: SimRunner) -> int:
             path = r.episode.path
-            x, y, yaw = path.pose_at(float(r.episode.last.progress[0]) + d)
+            here = float(r.episode.last.progress[0])
+            s = min(here + d, path.length)  # pose_at clamps to the path's end
+            x, y, yaw = path.pose_at(s)
             i = _place_bump(r, x, y, yaw, h, BUMP_LENGTH)
-            r.status.message = f"Bump {i}: {100 * h:.1f} cm, {d:.1f} m ahead"
+            r.status.message = (f"Bump {i}: {100 * h:.1f} cm, {d:.1f} m ahead" if s == here + d
+                                else f"Bump {i}: {100 * h:.1f} cm at the end of the path, "
+                                     f"{max(s - here, 0.0):.1f} m ahead")
             return i
         return self.submit(do)
 
@@ -203,9 +214,7 @@ class RunnerCommands:
         def do(r: SimRunner) -> None:
             spec = _world_edit(r.world.set_payload, name, size=size, mass=mass)
             r.episode.event("payload", name=spec.name, size=list(spec.size), mass=spec.mass)
-            r.status.message = (f"Payload {spec.name}: "
-                                f"{' x '.join(f'{v:.2f}' for v in spec.size)} m, "
-                                f"{spec.mass:.2f} kg")
+            r.status.message = f"Payload {payload_form.label(spec.size, spec.mass)}"
         return self.submit(do)
 
     def set_leg_height(self: SimRunner, height: float | str, robot: str = "both") -> Future:

@@ -127,8 +127,10 @@ class Holdings:
         return ended
 
 
-def inherited(snap: Snapshot, before: int | None, ended: list[str]) -> str:
-    """One line for the new owner: the state it takes over and what was ended."""
+def inherited(snap: Snapshot, before: int | None, ended: list[str],
+              who: str | None = None) -> str:
+    """One line for the new owner: the state it takes over and what was ended
+    (``who``: what people call the previous driver)."""
     mode = MODE_LABELS.get(snap.mode, snap.mode)
     state = (f"running at {snap.speed:g}x" if snap.running
              else f"paused ({snap.pause_reason})" if snap.pause_reason else "paused")
@@ -136,7 +138,7 @@ def inherited(snap: Snapshot, before: int | None, ended: list[str]) -> str:
     if snap.dropped:
         text += ", payload dropped"
     if ended:
-        who = f"client {before}" if before is not None else "the previous driver"
+        who = who or (f"client {before}" if before is not None else "the previous driver")
         text += f"; ended {who}'s " + ", ".join(e.removeprefix("its ") for e in ended)
     return text
 

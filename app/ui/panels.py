@@ -21,11 +21,13 @@ import numpy as np
 import viser
 
 from app.limits import LIMITS, choose
-from app.ui import readouts
+from app.ui import payload_form, readouts
 from app.ui.access import DRIVER
 from app.ui.actions import Actions, UserError, bump_id_from_label, bumps_for_dropdown
+from app.ui.camera import top_view
 from app.ui.clients import NotInControl
 from app.ui.controls import KEYS, MODE_HINTS, SLIDERS
+from app.ui.demo_panel import DemoPanel
 from app.ui.drawing import SPACINGS
 from app.ui.panel_widgets import PanelWidgets
 from app.ui.runner import EXTERNAL_REASON, MODE_LABELS, MODES, Snapshot
@@ -54,7 +56,6 @@ class ClientPanel(PanelWidgets):
         self._text_t = 0.0
         self._plot_t = 0.0
         self._follow = False
-        self._follow_prev: np.ndarray | None = None
         self._owner_state: bool | None = None
         self._policy_error: object = object()
         self._closed = False
@@ -65,6 +66,8 @@ class ClientPanel(PanelWidgets):
         self._build(gui)
         self._build_metrics(gui)
         self._build_keys(gui)
+        if getattr(app, "kiosk_default", False):  # --demo: every screen starts as a kiosk
+            self.demo.set_kiosk(True)
 
     # ------------------------------------------------------------------ hand-over
     def inherit(self, text: str) -> None:
@@ -115,6 +118,7 @@ class ClientPanel(PanelWidgets):
         self.follow.on_update(self._on_follow)
         self.top_view = gui.add_button("Top view", icon=viser.Icon.CAMERA)
         self.top_view.on_click(lambda e: self.view_top())
+        self.demo = DemoPanel(gui, self)  # demo toggles, kiosk view, the client's name
 
     def _build_drive(self, gui) -> None:
         gui.add_markdown(
@@ -159,7 +163,8 @@ class ClientPanel(PanelWidgets):
         self._choice(gui, "bump_rm")
         self._slider(gui, "ground_mu")
         self._slider(gui, "payload_mu")
-        self.payload_dd = self._ctl(gui.add_dropdown("Payload", ("S1", "S2", "custom")))
+        self.payload_dd = self._ctl(gui.add_dropdown("Payload", payload_form.CHOICES))
+        self.payload_dd.on_update(self._guard(self._on_payload_choice))
         dims = [LIMITS[k] for k in ("payload_length", "payload_width", "payload_height")]
         self.payload_size = self._ctl(gui.add_vector3(
             "Size (m)", tuple(d.default for d in dims), min=tuple(d.lo for d in dims),
@@ -245,6 +250,8 @@ class ClientPanel(PanelWidgets):
 
     def _drive(self, cid: int, forward: float, turn: float, hold: bool = False) -> None:
         snap = self.actions.runner.snapshot
+        if self.demo.keys_blocked(cid, snap.mode):  # a stray key must not end a demo
+            return
         if snap.mode != "manual":
             self.actions.set_mode(cid, "manual")
         if not snap.running and not snap.dropped:
@@ -300,12 +307,22 @@ class ClientPanel(PanelWidgets):
         self.actions.remove_bump(cid, bump_id_from_label(label))
 
     def _on_payload(self, cid: int, event) -> None:
-        self.actions.set_payload(cid, self.payload_dd.value, self.payload_size.value,
-                                 self.payload_mass.value)
+        note = self.actions.set_payload(cid, self.payload_dd.value, self.payload_size.value,
+                                        self.payload_mass.value)
+        if note:
+            self.notify("Payload", note, color="yellow")
+
+    def _on_payload_choice(self, cid: int, event) -> None:
+        """Picking S1 or S2 fills the form with its size and mass (Apply applies)."""
+        values = payload_form.preset(choose(event.target.value, payload_form.CHOICES,
+                                            "payload"),
+                                     self.payload_size.value, self.payload_mass.value)
+        if values is not None:
+            self.payload_size.value, self.payload_mass.value = values
 
     def _on_follow(self, event) -> None:
         self._follow = bool(self.follow.value)
-        self._follow_prev = None
+        self.demo.follow_changed()
 
     def on_click(self, event) -> None:
         """A scene click from this client: a drawing corner or a bump."""
@@ -323,33 +340,9 @@ class ClientPanel(PanelWidgets):
             self.app.enable_clicks(self.cid, False)
 
     # ------------------------------------------------------------------ camera
-    def view_top(self, centre=None, height: float | None = None) -> None:
-        """Look straight down at the path (or ``centre``)."""
-        snap = self.actions.runner.snapshot
-        pts = snap.path.points
-        if centre is None:
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
-            centre = (lo + hi) / 2
-            extent = max(hi[0] - lo[0], hi[1] - lo[1], 3.0)
-            height = height or extent * 0.9
-        cam = self.client.camera
-        cam.position = (float(centre[0]), float(centre[1]) - 1e-3, float(height or 8.0))
-        cam.look_at = (float(centre[0]), float(centre[1]), 0.0)
-
-    def _sync_camera(self, snap: Snapshot) -> None:
-        if not self._follow:
-            return
-        p = snap.payload_pos
-        if self._follow_prev is not None and np.linalg.norm(p - self._follow_prev) < 0.005:
-            return
-        cam = self.client.camera
-        offset = np.asarray(cam.position) - np.asarray(cam.look_at)
-        if not np.isfinite(offset).all() or np.linalg.norm(offset) < 1e-6:
-            offset = np.array([-2.5, -2.5, 2.0])
-        target = np.array([p[0], p[1], 0.3])
-        cam.position = target + offset
-        cam.look_at = target
-        self._follow_prev = p.copy()
+    def view_top(self) -> None:
+        """Look straight down at the path."""
+        self.demo.camera.place(*top_view(self.actions.runner.snapshot.path.points))
 
     # ------------------------------------------------------------------ sync
     def set_owner(self, is_owner: bool, owner: int | None) -> None:
@@ -363,15 +356,17 @@ class ClientPanel(PanelWidgets):
             self._owner_state = is_owner
             if not is_owner:
                 self._inherited = ""
+        me = f" You are **{md(self.app.names.name(self.cid))}**."
         if is_owner:
-            text = "**You have control.**" + (f"  \nYou took over: {md(self._inherited, 300)}"
-                                              if self._inherited else "")
+            text = "**You have control.**" + me + (
+                f"  \nYou took over: {md(self._inherited, 300)}" if self._inherited else "")
         elif self.role != DRIVER:
-            text = "**Watching** (a view-only link: you cannot take control)."
+            text = "**Watching** (a view-only link: you cannot take control)." + me
         elif owner is not None:
-            text = f"**Watching.** Client {owner} has control: press *Take control* to drive."
+            text = (f"**Watching.** **{md(self.app.names.name(owner))}** has control: press "
+                    f"*Take control* to drive." + me)
         else:
-            text = "**Watching.** Nobody has control: press *Take control* to drive."
+            text = "**Watching.** Nobody has control: press *Take control* to drive." + me
         if self._written.get("lock_md") != text:
             self._written["lock_md"] = text
             self.lock_md.content = text
@@ -385,7 +380,7 @@ class ClientPanel(PanelWidgets):
 
     def _sync(self, snap: Snapshot, force: bool, history: np.ndarray | None) -> None:
         now = time.monotonic()
-        self._sync_camera(snap)
+        self.demo.sync_camera(snap)
         lock = self.actions.lock
         self.set_owner(lock.is_owner(self.cid), lock.owner)
         if history is not None and (force or now - self._plot_t >= PLOT_PERIOD):
@@ -401,8 +396,7 @@ class ClientPanel(PanelWidgets):
         payload_key = (snap.payload_name, snap.payload_size, snap.payload_mass)
         if self._written.get("payload") != payload_key:
             self._written["payload"] = payload_key
-            self.payload_dd.value = snap.payload_name if snap.payload_name in (
-                "S1", "S2") else "custom"
+            self.payload_dd.value = payload_form.kind(snap.payload_size, snap.payload_mass)
             self.payload_size.value = tuple(round(v, 3) for v in snap.payload_size)
             self.payload_mass.value = round(snap.payload_mass, 3)
         if self._written.get("paths_version") != self.actions.paths_version:
@@ -429,6 +423,7 @@ class ClientPanel(PanelWidgets):
             self.mode_btns["policy"].hint = (f"Unavailable: {plain(snap.policy_error)}"
                                              if snap.policy_error else "The trained PPO policy")
         self._text(snap)
+        self.demo.sync(snap)
 
     def _text(self, snap: Snapshot) -> None:
         readouts.text(self, snap)

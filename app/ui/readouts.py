@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from app.ui.realtime import rtf_text
 from app.ui.runner import MODE_LABELS, Snapshot
 from app.ui.text import md
 
@@ -26,13 +27,17 @@ def _write(self, key: str, widget, content: str) -> None:
         widget.content = content
 
 
-def _status(snap: Snapshot) -> str:
+def _status(snap: Snapshot, rtf: str = "") -> str:
+    """Mode, run state, asked speed, time, the measured real-time factor (``rtf``, bold
+    when behind), the pause reason and the latest message (the runner lets it expire)."""
     state = "running" if snap.running else "paused"
     reason = (f" — {md(snap.pause_reason)}" if (not snap.running and snap.pause_reason)
               else "")
     label = md(MODE_LABELS.get(snap.mode, snap.mode.title()))
-    status = f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{reason}"
-    if snap.message and snap.running:
+    measured = (f" · **{md(rtf)}**" if "behind" in rtf else f" · {md(rtf)}") if rtf else ""
+    status = (f"**{label}** · {state} {snap.speed:g}x · t = {snap.time:.1f} s{measured}"
+              f"{reason}")
+    if snap.message:
         status += f"  \n{md(snap.message)}"
     return status
 
@@ -79,7 +84,8 @@ def _drawing(self) -> str:
 def text(self, snap: Snapshot) -> None:
     """The status, recording, metrics, command, path and drawing read-outs of ``self`` (a
     ClientPanel); each Markdown widget is written only when its text changed."""
-    _write(self, "status", self.status_md, _status(snap))
+    rtf = rtf_text(self.actions.runner.realtime_factor(), snap.speed)
+    _write(self, "status", self.status_md, _status(snap, rtf))
     rec = getattr(self.app, "recorder", None)
     if rec is not None and hasattr(self, "rec_md"):
         _write(self, "rec", self.rec_md, f"Recording every run to **{md(rec.file.name)}** "

@@ -20,6 +20,7 @@ hand in a clock it advances itself (by at most 0.25 s at a time) and get exactly
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -44,12 +45,26 @@ from app.ui.commands import (
     RunnerError,
 )
 from app.ui.history import RecentHistory
+from app.ui.realtime import RealTimeMeter
 from app.ui.snapshot import RunStatus, Snapshot, take_snapshot
 from app.ui.teleop import TeleopConfig, TeleopController
 
 MODE_LABELS = {"policy": "Policy", "baseline": "Baseline", "manual": "Manual", "idle": "Idle",
                "external": "External"}
 STALL = 0.25  # s behind the clock: start afresh instead of catching up
+MESSAGE_SECONDS = 6.0  # s of clock time a one-off message ("Bump 2 ...") stays up
+Ticker = Callable[["SimRunner", float], None]
+
+
+def one_torch_thread() -> None:
+    """One intra-op thread for torch on the calling thread. torch's OpenMP settings are
+    per thread: ``torch.set_num_threads(1)`` where the policy was loaded does not reach
+    the physics thread, whose every policy call then woke a team of spinning OpenMP
+    threads (about 4 ms of CPU per 0.1 ms call, the app below real time). Without torch
+    imported (no policy) there is nothing to set."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 @dataclass
@@ -86,6 +101,15 @@ class SimRunner(RunnerCommands):
         self.status = RunStatus()
         self.stats = RunnerStats()
         self._stats_lock = threading.Lock()
+        self.meter = RealTimeMeter()  # the measured real-time factor (the panel shows it)
+        self._meter_speed = 1.0
+        # Called on the physics thread with the clock time at every pass of its loop,
+        # running or paused (demo mode's loop lives there); errors go to ticker_errors.
+        self.tickers: list[Ticker] = []
+        self.ticker_errors: list[str] = []
+        self.paused_at: float | None = None  # clock time of the last pause
+        self.pause_kind = ""  # why: end, drop, error or user (demo mode restarts)
+        self._message = ("", 0.0)  # the message shown and since when (clock time)
 
         config = sim_config_for(path, payload, height, seed)
         self.world = World(config)
@@ -143,6 +167,7 @@ class SimRunner(RunnerCommands):
         self.status.policy_error = error
         if ctrl is None:
             return
+        one_torch_thread()  # (on the physics thread when loaded in the background)
         self.controllers["policy"] = ctrl
         self.status.policy_source = ctrl.source
         if (switch and self.status.mode == "baseline" and not self.status.running
@@ -191,10 +216,12 @@ class SimRunner(RunnerCommands):
 
     # ---------------------------------------------------------------- the loop
     def _loop(self) -> None:
+        one_torch_thread()  # the policy runs here
         cpu0, wall0 = time.thread_time(), self.clock()
         with self._stats_lock:
             self.stats = RunnerStats(_wall0=wall0, _cpu0=cpu0)
         while not self._stop.is_set():
+            self._tick()
             if not self.status.running:
                 self._drain(0.05)
                 self._update_cpu()
@@ -212,15 +239,36 @@ class SimRunner(RunnerCommands):
             self._period(release, CONTROL_DT / self.status.speed)
             self._update_cpu()
 
+    def _tick(self) -> None:
+        """Between periods: age the message, run the tickers."""
+        now = self.clock()
+        text = self.status.message
+        if text != self._message[0]:
+            self._message = (text, now)
+        elif text and now - self._message[1] > MESSAGE_SECONDS:
+            self.status.message = ""
+            self._message = ("", now)
+            self._publish()
+        for fn in list(self.tickers):
+            try:
+                fn(self, now)
+            except Exception as exc:  # a ticker's bug must not stop the physics
+                if len(self.ticker_errors) < 100:
+                    self.ticker_errors.append(f"{type(exc).__name__}: {exc}")
+
     def _period(self, release: float, period: float) -> None:
         """One control period released at ``release``, and its deadline accounting."""
+        if self.status.speed != self._meter_speed:
+            self._meter_speed = self.status.speed
+            self.meter.restart()
         try:
             self._step()
         except Exception as exc:  # a controller or model error: stop, say why, live on
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            self.pause_now(f"Stopped: {type(exc).__name__}: {first[:160]}")
+            self.pause_now(f"Stopped: {type(exc).__name__}: {first[:160]}", kind="error")
             self._publish()
         done = self.clock()
+        self.meter.add(done, CONTROL_DT)
         deadline = release + period
         with self._stats_lock:
             self.stats.steps += 1
@@ -233,6 +281,12 @@ class SimRunner(RunnerCommands):
 
     def pace_from_now(self) -> None:
         self._release = None
+        self.meter.restart()  # a pause is not time lost
+
+    def realtime_factor(self) -> float | None:
+        """The measured real-time factor (sim s per clock s, last few seconds); None
+        while paused or before there is enough to tell."""
+        return self.meter.factor(self.clock()) if self.status.running else None
 
     @property
     def next_period_at(self) -> float | None:
@@ -264,18 +318,19 @@ class SimRunner(RunnerCommands):
         self._last_step = st
         if st.info.physics_error:
             self.episode.reset(self._reset_config())
-            self.pause_now(st.info.physics_error)
+            self.pause_now(st.info.physics_error, kind="error")
         s = self.world.state()
         if s.dropped:
             self.status.drops += 1
-            self.pause_now(f"Payload dropped at t={s.time:.1f} s: press Reset")
+            self.pause_now(f"Payload dropped at t={s.time:.1f} s: press Reset", kind="drop")
         elif bool(self.episode.last.success[0]) and self.status.mode in AUTONOMOUS:
-            self.pause_now(f"Reached the end of the path at t={s.time:.1f} s")
+            self.pause_now(f"Reached the end of the path at t={s.time:.1f} s", kind="end")
         self._publish()
 
-    def pause_now(self, reason: str, stop_teleop: bool = True) -> None:
+    def pause_now(self, reason: str, stop_teleop: bool = True, kind: str = "user") -> None:
         self.status.running = False
         self.status.pause_reason = reason
+        self.paused_at, self.pause_kind = self.clock(), kind
         if stop_teleop:
             self.teleop.stop()
 
@@ -305,8 +360,10 @@ class SimRunner(RunnerCommands):
         self.episode.reset(self._reset_config())  # the world lets go of the spring
         self.teleop.stop()
         self._last_step = None
-        if self.status.pause_reason.startswith("Payload dropped"):
+        if pause_reason is None and not self.status.running:
+            # what the pause said ("Reached the end... t=12.7 s") is about the old run
             self.status.pause_reason = "Press Play to start"
+            self.pause_kind = "user"
 
     # ---------------------------------------------------------------- what the UI reads
     @property

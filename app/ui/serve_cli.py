@@ -54,6 +54,15 @@ def parser() -> Parser:
     p.add_argument("--sessions-dir", default="sessions",
                    help="where every run is recorded (default sessions/)")
     p.add_argument("--no-record", action="store_true", help="do not record sessions")
+    p.add_argument("--demo", action="store_true",
+                   help="demo mode: the controller loops the path by itself (restarting after "
+                        "the end or a drop), keys drive only in Manual, every screen starts "
+                        "in the kiosk view")
+    p.add_argument("--demo-cycle", action="store_true",
+                   help="with --demo: each lap on the next file of --paths-dir")
+    p.add_argument("--demo-controller", choices=("policy", "baseline"), default="policy",
+                   help="with --demo: the controller shown (default policy; the baseline "
+                        "if the policy cannot load)")
     return p
 
 
@@ -66,6 +75,8 @@ def _check(args) -> tuple[TrackedPath, AccessConfig]:
         raise CliError(f"--path: {exc}") from None
     if not Path(args.paths_dir).is_dir():
         raise CliError(f"--paths-dir: {args.paths_dir} is not a directory")
+    if args.demo_cycle and not args.demo:
+        raise CliError("--demo-cycle: needs --demo")
     if Path(args.policy).exists() or Path(args.policy).is_symlink():
         check_input(args.policy, POLICY_MAX_BYTES, "--policy")
     sessions = Path(args.sessions_dir)
@@ -89,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         app = App(path, host=args.host, port=args.port, policy_file=args.policy,
                   paths_dir=args.paths_dir, seed=args.seed,
                   sessions_dir=None if args.no_record else args.sessions_dir,
-                  access=access).start()
+                  access=access, kiosk=args.demo).start()
+        if args.demo:
+            app.demo.set(on=True, cycle=args.demo_cycle, controller=args.demo_controller)
     except AccessError as exc:
         return fail(exc)
     except OSError as exc:

@@ -25,10 +25,13 @@ import viser
 from app.paths import TrackedPath
 from app.ui.access import DRIVER, VIEWER, Access, AccessConfig
 from app.ui.actions import Actions
+from app.ui.camera import start_view
 from app.ui.clients import ControlLock, NotInControl
+from app.ui.demo import DemoLoop, PathCycle
 from app.ui.drawing import PathDrawer
 from app.ui.handover import Holdings, inherited
 from app.ui.inbound import InboundGuard
+from app.ui.names import ClientNames
 from app.ui.panels import HANDLE_RANGE, ClientPanel
 from app.ui.runner import SimRunner
 from app.ui.scene import SceneView
@@ -68,8 +71,9 @@ class App:
                  policy_file: str | None = DEFAULT_POLICY, paths_dir: str = "paths",
                  verbose: bool = True, load_policy_async: bool = True, seed: int = 0,
                  sessions_dir: str | None = None, access: AccessConfig | None = None,
-                 clock: Callable[[], float] = time.perf_counter):
-        # ``clock`` paces the physics and the teleop timeout (tests pass one they advance).
+                 clock: Callable[[], float] = time.perf_counter, kiosk: bool = False):
+        # ``clock`` paces the physics and the teleop timeout (tests pass one they advance);
+        # ``kiosk``: every new screen starts in the kiosk view (``--demo``).
         self.access = Access(access or AccessConfig(host=host))
         check_port_free(host, port)
         self.runner = SimRunner(path, policy_file=policy_file, seed=seed,
@@ -81,22 +85,14 @@ class App:
             self.sessions_dir.mkdir(parents=True, exist_ok=True)
             self.new_recording()
         self.verbose = verbose
-        # viser's banner shows links without the token: not printed when tokens are on
-        with self._quiet(banner=not self.access.required), self.access.serving():
-            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
-        try:
-            self._check_server(port)
-        except Exception:
-            self.runner.stop()
-            if self.recorder is not None:
-                self.recorder.close()
-            with self._quiet():
-                self.server.stop()
-            raise
-        self.server.gui.configure_theme(control_width="large", show_share_button=False)
+        self.server = self._serve(host, port, verbose)
         self.lock = ControlLock()
         self.drawer = PathDrawer()
         self.actions = Actions(self.runner, self.lock, self.drawer, paths_dir)
+        self.names = ClientNames()
+        self.kiosk_default = kiosk
+        self.demo = DemoLoop(self.runner, PathCycle(paths_dir, self.actions.list_paths))
+        self.actions.demo = self.demo
         self.holdings = Holdings(self.runner, is_live=lambda c: c in self.server.get_clients(),
                                  is_owner=self.lock.is_owner)
         self.lock.on_handover(self._handover)
@@ -122,6 +118,26 @@ class App:
     @property
     def port(self) -> int:
         return self.server.get_port()
+
+    def _serve(self, host: str, port: int, verbose: bool) -> viser.ViserServer:
+        # viser's banner shows links without the token: not printed when tokens are on
+        with self._quiet(banner=not self.access.required), self.access.serving():
+            server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.server = server
+        try:
+            self._check_server(port)
+        except Exception:
+            self.runner.stop()
+            if self.recorder is not None:
+                self.recorder.close()
+            with self._quiet():
+                server.stop()
+            raise
+        server.gui.configure_theme(control_width="large", show_share_button=False)
+        # Docked, the controls take their width from the canvas instead of covering its
+        # right-hand side: a view centred on the pair frames it in what people can see.
+        server.gui.main_panel.dock_right()
+        return server
 
     def _check_server(self, port: int) -> None:
         if not self.access.installed:
@@ -174,13 +190,12 @@ class App:
                 else contextlib.redirect_stdout(io.StringIO()))
 
     def _initial_camera(self) -> None:
-        """New browsers look along the path from behind the pair (the panels cover the
-        right of the canvas, so the path runs a little left of the centre)."""
-        x, y, yaw = self.runner.snapshot.path.start_pose()
-        c, s = math.cos(yaw), math.sin(yaw)
+        """New browsers look along the path from behind the pair, the pair in the middle
+        of the canvas (see :mod:`app.ui.camera`)."""
+        position, look_at = start_view(self.runner.snapshot.path.start_pose())
         cam = self.server.initial_camera
-        cam.position = (x - 3.0 * c + 1.6 * s, y - 3.0 * s - 1.6 * c, 1.8)
-        cam.look_at = (x + 1.5 * c - 0.4 * s, y + 1.5 * s + 0.4 * c, 0.2)
+        cam.position = position
+        cam.look_at = look_at
 
     # ------------------------------------------------------------------ clients
     def role(self, cid: int) -> str:
@@ -191,6 +206,7 @@ class App:
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         role = self.role(client.client_id)
+        self.names.assign(client.client_id)
         panel = ClientPanel(client, self.actions, self, role=role)
         with self._panels_lock:
             self.panels[client.client_id] = panel
@@ -208,6 +224,7 @@ class App:
         if panel is not None:
             panel.close()
         self.access.forget(cid)
+        self.names.forget(cid)
 
     def _tell(self, cid: int, text: str) -> None:
         with self._panels_lock:
@@ -226,11 +243,12 @@ class App:
             new_panel = self.panels.get(new) if new is not None else None
             old_panel = self.panels.get(old) if old is not None else None
         if old_panel is not None and new is not None:
-            old_panel.notify("Control taken", f"client {new} has control now"
+            old_panel.notify("Control taken", f"{self.names.name(new)} has control now"
                              + (f"; ended {', '.join(ended)}" if ended else ""),
                              color="yellow")
         if new_panel is not None and old is not None:
-            new_panel.inherit(inherited(self.runner.snapshot, old, ended))
+            new_panel.inherit(inherited(self.runner.snapshot, old, ended,
+                                        who=self.names.name(old)))
 
     def enable_clicks(self, cid: int, on: bool) -> None:
         """Scene clicks from client ``cid`` go to its panel (drawing, bump placement)."""
