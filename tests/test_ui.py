@@ -365,14 +365,15 @@ def test_serve_cli_errors_are_one_line(argv, words, capsys):
     assert err.count("\n") == 1 and err.startswith("error:") and words in err
 
 
-def test_ui_bench_reports_its_numbers():
+@pytest.mark.parametrize("mode", ["baseline", "manual"])
+def test_ui_bench_reports_its_numbers(mode):
     """The bench runs and reports its figures; what they are on this machine is for `python
     -m app bench --ui` to say, not for a test (they depend on the machine's load)."""
-    from app.ui.bench import TARGET_MISSED, TARGET_UPDATES, ui_bench
+    from app.ui.bench import TARGET_MISSED, TARGET_RTF, TARGET_UPDATES, ui_bench
 
-    r = ui_bench(clients=2, seconds=3.0, warmup=2.0)
-    assert r["clients"] == 2 and r["controller"] == "baseline" and r["speed"] == 1.0
-    assert r["control_periods"] > 0
+    r = ui_bench(clients=2, seconds=3.0, warmup=2.0, mode=mode)
+    assert r["clients"] == 2 and r["controller"] == mode and r["speed"] == 1.0
+    assert r["control_periods"] > 0 and 0.0 < r["realtime_factor"] <= 1.05
     assert 0 <= r["missed_deadlines"] <= r["control_periods"]
     assert r["missed_deadline_fraction"] == pytest.approx(
         r["missed_deadlines"] / r["control_periods"], abs=1e-5)
@@ -382,9 +383,11 @@ def test_ui_bench_reports_its_numbers():
     assert r["scene_syncs_per_s"] > 0 and r["bytes_per_s_per_client"] > 0
     assert 0.0 < r["physics_cpu_share"] <= 1.0
     assert r["targets"] == {"missed_deadline_fraction": f"< {TARGET_MISSED}",
-                            "updates_per_s_per_client": f">= {TARGET_UPDATES:g}"}
+                            "updates_per_s_per_client": f">= {TARGET_UPDATES:g}",
+                            "realtime_factor": f">= {TARGET_RTF}"}
     assert r["ok"] == (r["missed_deadline_fraction"] < TARGET_MISSED
-                       and rates["min"] >= TARGET_UPDATES)
+                       and rates["min"] >= TARGET_UPDATES
+                       and r["realtime_factor"] >= TARGET_RTF)
     assert not r["client_errors"] and not r["ui_errors"]
 
 

@@ -29,6 +29,7 @@ from app.sim.world import CONTROL_DT
 ROOT = Path(__file__).resolve().parents[2]
 TARGET_MISSED = 0.01
 TARGET_UPDATES = 30.0
+TARGET_RTF = 0.99  # real time within 1%
 MODES = ("policy", "baseline", "manual")
 DRIVE_PERIOD = 0.1  # s between re-sent manual drives (the teleop timeout is 0.5 s)
 
@@ -53,6 +54,41 @@ def _start(app, mode: str, stop: threading.Event) -> None:
     if runner.snapshot.mode != mode:
         raise RuntimeError(f"bench: the {mode} controller is not available "
                            f"({runner.snapshot.policy_error})")
+
+
+def _result(app, clients: int, stats: dict, res: dict, syncs: float) -> dict:
+    """The bench's figures from the runner's ``stats`` and the clients' ``res``."""
+    runner = app.runner
+    rates = res["rates"]
+    snap = runner.snapshot
+    result = {
+        "clients": clients,
+        "seconds": round(res["seconds"], 2),
+        "controller": snap.mode,
+        "speed": snap.speed,
+        "control_periods": stats["steps"],
+        "realtime_factor": round(stats["steps"] * CONTROL_DT / stats["wall_s"], 4)
+        if stats["wall_s"] > 0 else 0.0,
+        "laps": app.demo.state.laps + app.demo.state.restarts,
+        "missed_deadlines": stats["missed"],
+        "missed_deadline_fraction": round(stats["missed_deadline_fraction"], 5),
+        "max_lateness_ms": round(stats["max_lateness_ms"], 2),
+        "updates_per_s_per_client": {"min": round(min(rates), 2),
+                                     "mean": round(sum(rates) / len(rates), 2)},
+        "scene_syncs_per_s": round(syncs, 2),
+        "bytes_per_s_per_client": round(sum(res["bytes"]) / len(res["bytes"])
+                                        / res["seconds"]),
+        "physics_cpu_share": round(stats["physics_cpu_share"], 4),
+        "client_errors": res["errors"],
+        "ui_errors": app.ui_errors[:5],
+        "targets": {"missed_deadline_fraction": f"< {TARGET_MISSED}",
+                    "updates_per_s_per_client": f">= {TARGET_UPDATES:g}",
+                    "realtime_factor": f">= {TARGET_RTF}"},
+    }
+    result["ok"] = bool(result["missed_deadline_fraction"] < TARGET_MISSED
+                        and min(rates) >= TARGET_UPDATES and not res["errors"]
+                        and result["realtime_factor"] >= TARGET_RTF)
+    return result
 
 
 def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
@@ -86,35 +122,8 @@ def ui_bench(clients: int = 4, seconds: float = 30.0, path: str | None = None,
         syncs = (app.scene.updates - syncs0) / (t1 - t0)
         if proc.returncode != 0:
             raise RuntimeError(f"bench clients failed: {err.strip().splitlines()[-1:]}")
-        res = json.loads(out.strip().splitlines()[-1])
-        rates = res["rates"]
-        snap = runner.snapshot
-        result = {
-            "clients": clients,
-            "seconds": round(res["seconds"], 2),
-            "controller": snap.mode,
-            "speed": snap.speed,
-            "control_periods": stats["steps"],
-            "realtime_factor": round(stats["steps"] * CONTROL_DT / stats["wall_s"], 4)
-            if stats["wall_s"] > 0 else 0.0,
-            "laps": app.demo.state.laps + app.demo.state.restarts,
-            "missed_deadlines": stats["missed"],
-            "missed_deadline_fraction": round(stats["missed_deadline_fraction"], 5),
-            "max_lateness_ms": round(stats["max_lateness_ms"], 2),
-            "updates_per_s_per_client": {"min": round(min(rates), 2),
-                                         "mean": round(sum(rates) / len(rates), 2)},
-            "scene_syncs_per_s": round(syncs, 2),
-            "bytes_per_s_per_client": round(sum(res["bytes"]) / len(res["bytes"])
-                                            / res["seconds"]),
-            "physics_cpu_share": round(stats["physics_cpu_share"], 4),
-            "client_errors": res["errors"],
-            "ui_errors": app.ui_errors[:5],
-            "targets": {"missed_deadline_fraction": f"< {TARGET_MISSED}",
-                        "updates_per_s_per_client": f">= {TARGET_UPDATES:g}"},
-        }
-        result["ok"] = bool(result["missed_deadline_fraction"] < TARGET_MISSED
-                            and min(rates) >= TARGET_UPDATES and not res["errors"])
-        return result
+        return _result(app, clients, stats, json.loads(out.strip().splitlines()[-1]),
+                       syncs)
     finally:
         stop_drive.set()
         if proc is not None and proc.poll() is None:
