@@ -50,8 +50,18 @@ def join(app: App, token: str | None = None, **kw) -> tuple[ProbeClient, int]:
     c = ProbeClient(app.ws_url(token), **kw)
     cid = next(iter(wait_for(lambda: set(app.panels) - before, what="its panel")))
     wait_for(lambda: app.panels[cid]._owner_state is not None, what="its first sync")
-    wait_for(lambda: len(c.widgets) > 50, what="its GUI")
+    wait_for(lambda: _has(c, "Apply payload") and (app.sessions_dir is None
+                                                   or _has(c, "Session")),
+             what="its GUI (up to its last tab)")
     return c, cid
+
+
+def _has(c: ProbeClient, label: str) -> bool:
+    try:
+        c.find(label)
+    except KeyError:
+        return False
+    return True
 
 
 def leave(app: App, *clients: ProbeClient) -> None:
