@@ -14,11 +14,13 @@ import numpy as np
 import pytest
 
 from app.paths import TrackedPath, straight
+from app.ui import readouts
 from app.ui.camera import kiosk_distance, kiosk_view, start_view
 from app.ui.demo import DemoLoop, DemoState, PathCycle, caption, height_text
 from app.ui.demo_panel import demo_line, live_errors
 from app.ui.realtime import RealTimeMeter, rtf_text
 from app.ui.runner import SimRunner
+from app.ui.text import md
 from tests.support import FakeClock, advance_runner, caught_up, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,7 +209,11 @@ def test_runner_measures_its_realtime_factor_on_its_clock(clocked_runner):
     runner.pause().result(5)
     runner._step = real_step
     assert f == pytest.approx(0.02 / 0.035, abs=0.03)
-    assert rtf_text(f, 1.0).endswith("x — behind real time")
+    text = rtf_text(f, 1.0)
+    assert text == f"{f:.2f}x — behind real time"
+    status = readouts._status(runner.snapshot, text)  # the panel's status line: in bold
+    assert f"· **{md(text)}**" in status
+    assert "· 1\\.00x real time" in readouts._status(runner.snapshot, rtf_text(1.0, 1.0))
     assert runner.realtime_factor() is None  # paused: not behind
 
 

@@ -358,6 +358,8 @@ def test_keyboard_and_pad_drive_manual_mode(clocked_app):
     (["--port", "70000"], "--port"),
     (["--bogus"], "unrecognized"),
     (["--path", "no/such.csv"], "file not found"),
+    (["--demo-cycle"], "needs --demo"),
+    (["--demo", "--demo-controller", "manual"], "invalid choice"),
 ])
 def test_serve_cli_errors_are_one_line(argv, words, capsys):
     assert main(argv) == 2
