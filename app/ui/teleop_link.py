@@ -80,8 +80,10 @@ def teleop_url(app_url: str) -> str:
 class TeleopLink:
     """Serves the page and its websocket; one :class:`TeleopSession` per open page."""
 
-    def __init__(self, actions: Actions, clock: Callable[[], float] = time.monotonic):
+    def __init__(self, actions: Actions, clock: Callable[[], float] = time.monotonic,
+                 name_of: Callable[[int], str] = client_label):
         self.actions = actions
+        self.name_of = name_of  # how people see a client (the app's client names)
         self.clock = clock  # paces each page's message allowance
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
@@ -231,7 +233,7 @@ class TeleopSession:
         mine = lock.is_owner(self.cid)
         await self.ws.send(state_message(
             self.actions.runner.snapshot, you=self.label, role=self.role, in_control=mine,
-            owner=None if owner is None else client_label(owner),
+            owner=None if owner is None else self.link.name_of(owner),
             may_take=self.role == DRIVER and not mine))
 
     async def _error(self, text: str) -> None:
