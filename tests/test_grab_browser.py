@@ -6,19 +6,16 @@ The physics runs on a clock only the test moves."""
 from __future__ import annotations
 
 import contextlib
-import sys
 import time
 
 import numpy as np
 import playwright.sync_api as playwright_api
 import pytest
 
-from app.paths import TrackedPath, save_path, straight
-from app.ui.server import App
 from app.ui.wsclient import ProbeClient
 from tests.support import FakeClock, advance_runner
 from tests.support import wait_for as shared_wait_for
-from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, to_pixel
+from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, straight_app, to_pixel
 
 
 def wait_for(cond, timeout: float = 90.0, what: str = "condition"):
@@ -28,14 +25,7 @@ def wait_for(cond, timeout: float = 90.0, what: str = "condition"):
 
 @pytest.fixture()
 def app(tmp_path):
-    paths_dir = tmp_path / "paths"
-    paths_dir.mkdir()
-    save_path(paths_dir / "straight_5m.csv", straight(5.0))
-    sys.setswitchinterval(0.001)
-    a = App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
-            policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
-            verbose=False, load_policy_async=False, clock=FakeClock(),
-            sessions_dir=str(tmp_path / "sessions")).start()
+    a = straight_app(tmp_path, clock=FakeClock())
     yield a
     a.stop()
 

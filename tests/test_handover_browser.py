@@ -44,16 +44,21 @@ def to_pixel(cam, p) -> tuple[float, float]:
     return cam.image_width / 2 + f * q[0] / q[2], cam.image_height / 2 + f * q[1] / q[2]
 
 
-@pytest.fixture()
-def app(tmp_path):
+def straight_app(tmp_path, **kwargs) -> App:
+    """A started app on a 5 m straight path, no policy, files in ``tmp_path``."""
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir()
     save_path(paths_dir / "straight_5m.csv", straight(5.0))
     sys.setswitchinterval(0.001)
-    a = App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
-            policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
-            verbose=False, load_policy_async=False,
-            sessions_dir=str(tmp_path / "sessions")).start()
+    return App(TrackedPath.from_file(paths_dir / "straight_5m.csv"), port=0,
+               policy_file=str(tmp_path / "no_policy.pt"), paths_dir=str(paths_dir),
+               verbose=False, load_policy_async=False,
+               sessions_dir=str(tmp_path / "sessions"), **kwargs).start()
+
+
+@pytest.fixture()
+def app(tmp_path):
+    a = straight_app(tmp_path)
     yield a
     a.stop()
 

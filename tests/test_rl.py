@@ -93,6 +93,18 @@ def test_failure_is_terminal_not_a_time_out():
     assert rew[done][0] < 0  # the precise reward's failure penalty is not clipped away
 
 
+def one_ppo_iteration(venv: RslVecEnv, alg) -> None:
+    """A rollout of num_steps_per_env steps and one PPO update."""
+    obs = venv.get_observations()
+    with torch.inference_mode():
+        for _ in range(PPOConfig.num_steps_per_env):
+            actions = alg.act(obs)
+            obs, rew, dones, extras = venv.step(actions)
+            alg.process_env_step(obs, rew, dones, extras)
+        alg.compute_returns(obs)
+    alg.update()
+
+
 def test_input_normalisation_is_fixed_through_ppo_updates():
     """The running normaliser made fine-tuning collapse (policy card): ours never moves."""
     cfg = TrainConfig(env=EnvConfig(num_envs=8, num_workers=1))
@@ -101,14 +113,7 @@ def test_input_normalisation_is_fixed_through_ppo_updates():
         venv = RslVecEnv(env, cfg.env.time_limit)
         alg = build_algorithm(venv, cfg)
         before = alg.actor.obs_normalizer.scale.clone(), alg.critic.obs_normalizer.offset.clone()
-        obs = venv.get_observations()
-        with torch.inference_mode():
-            for _ in range(PPOConfig.num_steps_per_env):
-                actions = alg.act(obs)
-                obs, rew, dones, extras = venv.step(actions)
-                alg.process_env_step(obs, rew, dones, extras)
-            alg.compute_returns(obs)
-        alg.update()
+        one_ppo_iteration(venv, alg)
         assert torch.equal(alg.actor.obs_normalizer.scale, before[0])
         assert torch.equal(alg.critic.obs_normalizer.offset, before[1])
         assert torch.allclose(alg.actor.obs_normalizer.scale,
@@ -132,14 +137,7 @@ def test_scheduled_action_std_follows_the_schedule_and_is_not_learned():
         venv = RslVecEnv(env, cfg.env.time_limit)
         alg = build_algorithm(venv, cfg)
         set_action_std(alg, ppo.std_at(0.5))
-        obs = venv.get_observations()
-        with torch.inference_mode():
-            for _ in range(PPOConfig.num_steps_per_env):
-                actions = alg.act(obs)
-                obs, rew, dones, extras = venv.step(actions)
-                alg.process_env_step(obs, rew, dones, extras)
-            alg.compute_returns(obs)
-        alg.update()
+        one_ppo_iteration(venv, alg)
         assert torch.allclose(alg.actor.distribution.std_param,
                               torch.tensor(ppo.std_at(0.5), dtype=torch.float32))
     finally:
