@@ -38,6 +38,7 @@ from app.sim.world import ACTION_LIMITS, DROP_Z
 
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
+           "node_action_from_follower_speed", "FOLLOWER_ACTIONS",
            "observation_noise", "REWARDS"]
 
 OBS_DIM = 17
@@ -68,6 +69,31 @@ def sanitize_action(raw) -> np.ndarray:
     paper node's clip). The observation's previous action is this."""
     a = np.nan_to_num(np.asarray(raw, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
     return np.clip(a, -ACTION_LIMITS, ACTION_LIMITS)
+
+
+FOLLOWER_ACTIONS = ("relative", "speed")
+# Inputs of the paper node's 17 that its follower formula depends on (OBS_NAMES).
+_D, _XFE, _YFE = 14, 15, 16
+
+
+def node_action_from_follower_speed(action, obs) -> np.ndarray:
+    """The paper node's 5 outputs from a policy's (v_e, w_e, v_f, unused, w_f), where v_f is
+    the follower's forward speed itself: the node's formula inverted.
+
+    The node drives the follower at ((v_fx + v_fy) - (B + D)) / (cos d - sin d), with
+    B + D = w_f (y_fe - x_fe) (the follower's position in the ego frame, inputs 15-16) and
+    d = yaw_e - yaw_f (input 14). Near d = 45 deg (a left turn of 0.8 m radius has 40 deg)
+    that divides by almost zero, so a policy whose outputs are v_fx and v_fy must place
+    their sum to the millimetre and any exploration or actuation noise on them reaches the
+    follower 7x larger. A policy that outputs v_f and this map (exported inside its
+    network, so the node is unchanged) sets v_fx = v_fy = ((cos d - sin d) v_f +
+    w_f (y_fe - x_fe)) / 2, which the node turns back into v_f exactly.
+    """
+    a = np.asarray(action, dtype=float)
+    o = np.asarray(obs, dtype=float)
+    d = o[..., _D]
+    half = 0.5 * (a[..., 2] * (np.cos(d) - np.sin(d)) + a[..., 4] * (o[..., _YFE] - o[..., _XFE]))
+    return np.stack([a[..., 0], a[..., 1], half, half, a[..., 4]], axis=-1)
 
 
 def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:

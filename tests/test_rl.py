@@ -241,3 +241,56 @@ def test_missing_and_corrupt_policy_files_give_clear_errors(tmp_path):
                           timeout=60)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
+    """--follower-action speed: the map (numpy in the env, torch in the export) gives
+    v_fx, v_fy that the node's own formula turns back into the asked follower speed."""
+    from app.geometry import paper_node_follower_speed
+    from app.rl.model import FollowerSpeedHead
+    from app.task import node_action_from_follower_speed, observation
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(300):
+        ego = rng.uniform([-5, -5, -np.pi], [5, 5, np.pi])
+        fol = np.r_[ego[:2] + rng.normal(0, 0.6, 2), ego[2] + rng.normal(0, 0.5)]
+        pay = np.r_[(ego[:2] + fol[:2]) / 2, ego[2]]
+        obs = observation(np.array([[ego, fol, pay]]), [0.01], [0.02], np.zeros((1, 5)))[0]
+        d = obs[14]
+        if abs(np.cos(d) - np.sin(d)) < 0.05:  # the node's singularity: nothing to invert
+            continue
+        own = rng.uniform(-0.5, 0.5, 5)
+        node = node_action_from_follower_speed(own, obs)
+        assert node[2] == node[3] and node[4] == own[4] and np.all(node[:2] == own[:2])
+        v_f = paper_node_follower_speed(tuple(ego), tuple(fol), (node[2], node[3], node[4]))
+        assert v_f == pytest.approx(own[2], abs=1e-9)
+        # The exported head (torch), with a policy that outputs ``own`` whatever it reads:
+        head = FollowerSpeedHead(_Constant(own))
+        t = head(torch.as_tensor(obs[None], dtype=torch.float64))[0].numpy()
+        assert np.allclose(t, node, atol=1e-12)
+        checked += 1
+    assert checked > 200
+    proc = subprocess.run(
+        [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
+         "--workers", "1", "--follower-action", "speed", "--log-dir", str(tmp_path),
+         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((tmp_path / "layout.json").read_text())["follower_action"] == "speed"
+    _assert_onnx_matches_torch(tmp_path / "policy.pt", tmp_path / "policy.onnx", n=100)
+    module = torch.jit.load(str(tmp_path / "policy.pt"))
+    out = module(torch.as_tensor(np.asarray(LAYOUTS["paper"].offset)[None], dtype=torch.float32))
+    assert out.shape == (1, 5) and out[0, 2] == out[0, 3]  # v_fx = v_fy: the map's output
+    bad = subprocess.run([sys.executable, "-m", "app", "train", "--layout", "preview",
+                          "--follower-action", "speed"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "--follower-action" in bad.stderr
+
+
+class _Constant(torch.nn.Module):
+    def __init__(self, value) -> None:
+        super().__init__()
+        self.value = torch.as_tensor(value, dtype=torch.float64)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.value.expand(obs.shape[0], -1)

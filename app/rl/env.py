@@ -37,6 +37,7 @@ from app.task import (
     ACT_DIM,
     PathTask,
     TaskConfig,
+    node_action_from_follower_speed,
     observation_noise,
     perturb_action,
     sanitize_action,
@@ -78,6 +79,10 @@ class EnvConfig:
     time_limit: float = 60.0
     seed: int = 0
     backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
+    # "relative": the policy outputs the follower's twist relative to the ego (v_fx, v_fy,
+    # w_f); "speed": its forward speed v_f instead, mapped to the node's outputs by
+    # task.node_action_from_follower_speed (paper layout only; exported with the network).
+    follower_action: str = "relative"
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -162,8 +167,20 @@ class WorldBatch:
                 self._store(g[sel], _rows(r, sel))
 
     def _observations(self) -> tuple[np.ndarray, np.ndarray]:
-        return (observation_noise(self.actor_obs, self.config.obs_noise, self.rng),
-                self.critic_obs.copy())
+        self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.rng)
+        return self.given.copy(), self.critic_obs.copy()
+
+    def _actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(sent, applied): the clipped command and the one the world executes with
+        actuation noise. A follower-speed policy's action is mapped to the node's outputs
+        from the inputs it was given, and the noise goes on v_f, not on v_fx + v_fy."""
+        if self.config.follower_action != "speed":
+            sent = sanitize_action(actions)
+            return sent, perturb_action(sent, self.config.action_noise, self.rng)
+        own = sanitize_action(actions)
+        noisy = perturb_action(own, self.config.action_noise, self.rng)
+        return (sanitize_action(node_action_from_follower_speed(own, self.given)),
+                sanitize_action(node_action_from_follower_speed(noisy, self.given)))
 
     def reset_all(self) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(np.arange(self.n))
@@ -189,8 +206,7 @@ class WorldBatch:
         """One control period of every world: (actor obs, critic obs, reward, done,
         time-out, ended-episode rows). The returned observations of a world that ended are
         its new episode's first."""
-        sent = sanitize_action(actions)
-        applied = perturb_action(sent, self.config.action_noise, self.rng)
+        sent, applied = self._actions(actions)
         conversion = self.layout.follower_conversion
         crashed = self._step_worlds(applied, conversion)
         reward = np.zeros(self.n)

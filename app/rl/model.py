@@ -47,3 +47,20 @@ class ScaledMLPModel(MLPModel):
 
     def update_normalization(self, obs) -> None:
         """Fixed normalisation: nothing to learn."""
+
+
+class FollowerSpeedHead(nn.Module):
+    """The last step of an exported ``--follower-action speed`` policy: its (v_e, w_e, v_f,
+    unused, w_f) mapped to the paper node's outputs, as
+    :func:`app.task.node_action_from_follower_speed` does (a test checks they agree), so the
+    ONNX still takes the node's 17 inputs and gives the node's 5 outputs."""
+
+    def __init__(self, policy: nn.Module) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        a = self.policy(obs)
+        d = obs[:, 14]
+        half = 0.5 * (a[:, 2] * (torch.cos(d) - torch.sin(d)) + a[:, 4] * (obs[:, 16] - obs[:, 15]))
+        return torch.stack([a[:, 0], a[:, 1], half, half, a[:, 4]], dim=1)

@@ -31,7 +31,8 @@ from app.layouts import CRITIC, LAYOUTS, layout
 from app.paths import straight
 from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
-from app.task import REWARDS
+from app.rl.model import FollowerSpeedHead
+from app.task import FOLLOWER_ACTIONS, REWARDS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -279,14 +280,15 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
                      **episode_summary(ended)})
             if (it + 1) % config.ppo.save_interval == 0:
                 save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config)
-                export(alg, log_dir / f"export_{it}", config.env.layout)
+                export(alg, log_dir / f"export_{it}", config.env.layout,
+                       config.env.follower_action)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
                 break
         log.close()
         final = log_dir / "final.pt"
         save_checkpoint(alg, last_it, final, config)
-        export(alg, log_dir, config.env.layout)
+        export(alg, log_dir, config.env.layout, config.env.follower_action)
     finally:
         env.close()
     wall, done_its = time.time() - start, last_it - start_it + 1
@@ -342,7 +344,8 @@ def config_dict(config: TrainConfig) -> dict:
     return d
 
 
-def export(alg: PPO, out_dir: Path, layout_name: str) -> None:
+def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative"
+           ) -> None:
     """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
     ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
     import contextlib
@@ -354,8 +357,10 @@ def export(alg: PPO, out_dir: Path, layout_name: str) -> None:
     policy = alg.get_policy()
     was_training = policy.training
     policy.eval()
-    torch.jit.script(policy.as_jit().to("cpu")).save(str(out_dir / "policy.pt"))
-    onnx_model = policy.as_onnx().to("cpu").eval()
+    jit_model, onnx_model = policy.as_jit().to("cpu"), policy.as_onnx().to("cpu").eval()
+    if follower_action == "speed":
+        jit_model, onnx_model = FollowerSpeedHead(jit_model), FollowerSpeedHead(onnx_model)
+    torch.jit.script(jit_model).save(str(out_dir / "policy.pt"))
     onnx_path = out_dir / "policy.onnx"
     n = layout(layout_name).dim
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -366,7 +371,8 @@ def export(alg: PPO, out_dir: Path, layout_name: str) -> None:
     onnx.save_model(model, str(onnx_path), save_as_external_data=False)
     (out_dir / "policy.onnx.data").unlink(missing_ok=True)
     onnx.checker.check_model(str(onnx_path))
-    (out_dir / "layout.json").write_text(json.dumps(layout(layout_name).card(), indent=1))
+    card = {**layout(layout_name).card(), "follower_action": follower_action}
+    (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
         policy.train()
 
@@ -386,6 +392,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
+    p.add_argument("--follower-action", choices=FOLLOWER_ACTIONS, default="relative",
+                   help="the policy's follower output: its twist relative to the ego (the "
+                        "node's v_fx, v_fy, w_f), or its forward speed, mapped to the node's "
+                        "outputs inside the exported network (paper layout; well-conditioned "
+                        "in tight left turns, where the node's formula nears its singularity)")
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
@@ -418,7 +429,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
-                      action_noise=args.action_noise, backend=args.backend, **straight_task),
+                      action_noise=args.action_noise, backend=args.backend,
+                      follower_action=args.follower_action, **straight_task),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
                       init_std=tuple(v * args.std_scale for v in PPOConfig.init_std),
@@ -438,6 +450,8 @@ def main(argv: list[str]) -> int:
             p.error(f"--{flag.replace('_', '-')}: must be >= 1")
     if args.seed < 0:
         p.error("--seed: must be >= 0")
+    if args.follower_action == "speed" and args.layout != "paper":
+        p.error("--follower-action speed: for the paper layout (its node's formula) only")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None

@@ -25,13 +25,17 @@ from app.rl.routes import VALIDATION, routes
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
 
 
-def u_turn(radius: float = 0.8, spacing: float = 0.005) -> np.ndarray:
-    return P._arc_line([(1.5, 0.0), (math.pi * radius, 1.0 / radius), (1.5, 0.0)], spacing)
+def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True) -> np.ndarray:
+    k = (1.0 if left else -1.0) / radius
+    return P._arc_line([(1.5, 0.0), (math.pi * radius, k), (1.5, 0.0)], spacing)
 
 
 def validation_paths(count: int = 6) -> list[tuple[str, np.ndarray]]:
+    """Held-out routes and 180-degree turns at 0.8 m: left (dense and sparse) and right (a
+    left turn is the paper node's hard case: its follower formula nears its singularity)."""
     return [*routes(count, 0, VALIDATION, length=10.0), ("u_turn_0.8m", u_turn()),
-            ("u_turn_0.8m_sparse", u_turn(spacing=0.1))]
+            ("u_turn_0.8m_sparse", u_turn(spacing=0.1)),
+            ("u_turn_0.8m_right", u_turn(left=False))]
 
 
 def _run(job) -> dict:
@@ -61,6 +65,10 @@ def validate(policy: str, count: int = 6, workers: int = 2) -> dict:
         "cte_rmse_sparse": float(np.mean([r["cte_rmse"] for r in sparse])) if sparse else None,
         "he_rmse": float(np.mean([r["he_rmse"] for r in results])),
         "cte_max_u_turn": float(max(r["cte_max"] for r in turns)),
+        "cte_max_u_turn_left": float(max(r["cte_max"] for r in turns
+                                         if not r["path"].endswith("_right"))),
+        "cte_max_u_turn_right": float(max(r["cte_max"] for r in turns
+                                          if r["path"].endswith("_right"))),
         "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
     }
     summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
