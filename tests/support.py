@@ -9,12 +9,13 @@ long a test waits for something that should happen; they are not what a test che
 from __future__ import annotations
 
 import math
+import signal
 import time
 from collections.abc import Callable
 from typing import Any
 
 
-def wait_for(cond: Callable[[], Any], timeout: float = 30.0, what: str = "condition",
+def wait_for(cond: Callable[[], Any], timeout: float = 60.0, what: str = "condition",
              poll: float = 0.02) -> Any:
     """Poll ``cond`` until it returns something true and return that; fail after
     ``timeout`` wall-clock seconds (a hang guard, generous for a busy machine)."""
@@ -85,3 +86,12 @@ def run_until(runner, clock: FakeClock, cond: Callable[[], Any], limit: float,
             raise AssertionError(f"{what}: not within {limit} s of the runner's clock")
         advance_runner(runner, clock, chunk, chunk)
     return clock.t - t0
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child the test will Ctrl-C: SIGINT back to its default.
+
+    A shell's background job (``make test &``) starts with SIGINT ignored, every child
+    inherits that, and a Python started with SIGINT ignored never raises KeyboardInterrupt:
+    a test of Ctrl-C handling would then test how the suite was launched."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

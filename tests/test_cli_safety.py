@@ -30,6 +30,7 @@ from app.session.format import load_session
 from app.session.recorder import Recorder
 from app.sim.world import World
 from app.task import TaskConfig
+from tests.support import default_sigint
 
 ROOT = Path(__file__).resolve().parents[1]
 EXIT_SIMULATION = 4
@@ -315,7 +316,7 @@ def test_sigterm_and_sigint_close_the_recording(tmp_path, sig, straight):
          "--paths-dir", str(straight.parent), "--sessions-dir", str(sessions),
          "--policy", str(tmp_path / "none.pt")],
         cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     try:
         for _ in range(20):  # viser's banner first
             line = proc.stdout.readline()

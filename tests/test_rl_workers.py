@@ -13,6 +13,7 @@ import pytest
 
 from app.rl.env import EnvConfig, VecPathEnv, WorldBatch, split_by_path
 from app.rl.workers import WorkerError
+from tests.support import default_sigint
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -118,7 +119,8 @@ def _start_training(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "app", "train", "--iterations", "1000", "--num-envs", "4",
          "--workers", "2", "--log-dir", str(tmp_path), "--no-progress"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=default_sigint)
     deadline = time.monotonic() + 120
     # Training has started once the first iteration is logged.
     while not (tmp_path / "curve.jsonl").exists():

@@ -25,6 +25,7 @@ import pytest
 from app.session.export import export_session
 from app.session.format import SessionError, load_session
 from app.session.messages import rpy
+from tests.support import default_sigint
 
 ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "paths" / "straight_5m.csv"
@@ -77,6 +78,7 @@ def ros_env(tmp_path_factory):
 
 def _start(args, env, **kw) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env,
+                            preexec_fn=default_sigint,
                             stdout=kw.pop("stdout", subprocess.PIPE),
                             stderr=kw.pop("stderr", subprocess.PIPE), text=True, **kw)
 

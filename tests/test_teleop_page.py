@@ -321,8 +321,9 @@ def test_a_page_without_control_cannot_drive_until_it_takes_control(clocked, bro
                  what="the main panel's link to the teleop page")
         app.actions.set_mode(tab_id, "manual")
         state = page_state(page)
-        assert not state["control"] and state["may_take"] and state["owner"] == f"client {tab_id}"
-        page.get_by_text(f"client {tab_id} has control").wait_for()
+        tab_name = app.names.name(tab_id)  # a random two-word name (app/ui/names.py)
+        assert not state["control"] and state["may_take"] and state["owner"] == tab_name
+        page.get_by_text(f"{tab_name} has control").wait_for()
         page.keyboard.down("w")
         wait_for(lambda: link.refused > 0, what="the refusal")
         page.get_by_text("another client has control").first.wait_for()
@@ -331,7 +332,7 @@ def test_a_page_without_control_cannot_drive_until_it_takes_control(clocked, bro
 
         page.get_by_role("button", name="Take control").click()
         wait_for(lambda: app.lock.owner == -1, what="the page to take control")
-        wait_for(lambda: any("Teleop page 1 has control" in t for t in tab.texts()),
+        wait_for(lambda: any("teleop page 1** has control" in t for t in tab.texts()),
                  what="the tab to be told")
         page.keyboard.down("w")
         wait_for(lambda: runner.snapshot.teleop_stick == (1.0, 0.0), what="the page driving")
@@ -341,7 +342,7 @@ def test_a_page_without_control_cannot_drive_until_it_takes_control(clocked, bro
         wait_for(lambda: runner.snapshot.teleop_stick == (0.0, 0.0), what="the drive to end")
         wait_for(lambda: link.refused > refused + 2, what="the page's drives refused")
         assert runner.snapshot.teleop_stick == (0.0, 0.0)
-        page.get_by_text(f"client {tab_id} has control").wait_for()
+        page.get_by_text(f"{tab_name} has control").wait_for()
         page.keyboard.up("w")
 
         page.get_by_role("button", name="Take control").click()  # and again; then it leaves

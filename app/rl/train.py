@@ -31,7 +31,7 @@ from app.layouts import CRITIC, LAYOUTS, layout
 from app.paths import straight
 from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
-from app.rl.model import FollowerSpeedHead
+from app.rl.policy_export import export
 from app.task import FOLLOWER_ACTIONS, REWARDS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -342,39 +342,6 @@ def config_dict(config: TrainConfig) -> dict:
     d["env"].pop("paths", None)
     d["env"]["paths"] = [name for name, _ in config.env.paths]
     return d
-
-
-def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative"
-           ) -> None:
-    """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
-    ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
-    import contextlib
-    import io
-
-    import onnx
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    policy = alg.get_policy()
-    was_training = policy.training
-    policy.eval()
-    jit_model, onnx_model = policy.as_jit().to("cpu"), policy.as_onnx().to("cpu").eval()
-    if follower_action == "speed":
-        jit_model, onnx_model = FollowerSpeedHead(jit_model), FollowerSpeedHead(onnx_model)
-    torch.jit.script(jit_model).save(str(out_dir / "policy.pt"))
-    onnx_path = out_dir / "policy.onnx"
-    n = layout(layout_name).dim
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        torch.onnx.export(onnx_model, (torch.zeros(1, n),), str(onnx_path),
-                          input_names=["obs"], output_names=["actions"], opset_version=18,
-                          dynamo=False)
-    model = onnx.load(str(onnx_path))
-    onnx.save_model(model, str(onnx_path), save_as_external_data=False)
-    (out_dir / "policy.onnx.data").unlink(missing_ok=True)
-    onnx.checker.check_model(str(onnx_path))
-    card = {**layout(layout_name).card(), "follower_action": follower_action}
-    (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
-    if was_training:
-        policy.train()
 
 
 def _parser() -> argparse.ArgumentParser:

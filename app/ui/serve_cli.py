@@ -89,7 +89,6 @@ def _check(args) -> tuple[TrackedPath, AccessConfig]:
 
 def main(argv: list[str] | None = None) -> int:
     from app.ui.server import App
-    from app.ui.teleop_link import teleop_url
 
     try:
         args = parser().parse_args(argv)
@@ -108,17 +107,10 @@ def main(argv: list[str] | None = None) -> int:
         return fail(exc)
     except OSError as exc:
         return fail(f"cannot serve on {args.host}:{args.port} ({exc.strerror or exc})")
-    if app.access.required:
-        print(f"Diablo pair on {args.host}:{app.port}, access tokens on (Ctrl+C to quit):",
-              flush=True)
-        for who, url in app.links():
-            print(f"  {who}: {url}", flush=True)
-    else:
-        print(f"Diablo pair: open {app.url} (Ctrl+C to quit)", flush=True)
-    print(f"  teleop page (hold-to-drive: keyboard, gamepad, phone): {teleop_url(app.url)}",
-          flush=True)
     try:
+        # The handlers first, then the banner: whoever waits for the banner may signal at once.
         with terminate_on_signals():
+            _banner(app, args.host)
             while True:
                 time.sleep(1.0)
     except KeyboardInterrupt:
@@ -126,6 +118,21 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         app.stop()
     return 0
+
+
+def _banner(app, host: str) -> None:
+    """The URLs to open (the tokens' links where access needs them)."""
+    from app.ui.teleop_link import teleop_url
+
+    if app.access.required:
+        print(f"Diablo pair on {host}:{app.port}, access tokens on (Ctrl+C to quit):",
+              flush=True)
+        for who, url in app.links():
+            print(f"  {who}: {url}", flush=True)
+    else:
+        print(f"Diablo pair: open {app.url} (Ctrl+C to quit)", flush=True)
+    print(f"  teleop page (hold-to-drive: keyboard, gamepad, phone): {teleop_url(app.url)}",
+          flush=True)
 
 
 __all__ = ["main", "parser", "DEFAULT_PATH", "DEFAULT_POLICY"]
