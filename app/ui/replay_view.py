@@ -210,6 +210,11 @@ def build_sessions(panel, gui) -> None:
                                on_open=on_open,
                                on_close=lambda: app.resume_live_scene(panel.cid),
                                may_download=may_download)
+    # The list was just read: a refresh for a recording that closed before this client came
+    # would reset what its user picked meanwhile (a first sync can come seconds later).
+    view = getattr(app, "replay_view", None)
+    if view is not None:
+        panel._written["sessions"] = view.sessions_version
 
 
 __all__ = ["ReplayView", "replay_rows", "shown", "sync_panel", "build_sessions"]
