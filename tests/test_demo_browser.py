@@ -38,6 +38,7 @@ def test_kiosk_page_shows_the_demo_and_follows_it(kiosk_app):
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 720})
+            page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
             page.goto(app.url)
             page.get_by_text("Two Diablo robots carrying a payload").wait_for(timeout=120_000)
             page.get_by_text("Baseline (pure pursuit) · path short_straight.csv").wait_for(

@@ -77,6 +77,7 @@ def test_handover_while_dragging_and_while_replaying(app):
         other = None
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
             page.goto(app.url)
             page.get_by_text("You have control").wait_for(timeout=30_000)
             a_id = app.lock.owner

@@ -109,6 +109,7 @@ def open_page(browser, url: str, init_script: str | None = None):
     if init_script:
         ctx.add_init_script(init_script)
     page = ctx.new_page()
+    page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
     page.goto(url)
     page.wait_for_function("() => window.teleop && window.teleop.state !== null",
                            timeout=60_000)

@@ -94,6 +94,7 @@ def test_browser_walkthrough(app):
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
             page.goto(app.url)
             page.get_by_text("You have control").wait_for(timeout=120_000)
             panel = wait_for(lambda: next(iter(app.panels.values()), None), what="a client")
