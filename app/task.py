@@ -164,14 +164,21 @@ def observation(poses: np.ndarray, e_c, e_h, prev_action) -> np.ndarray:
     ], axis=1)
 
 
-def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
+                 part: np.ndarray | None = None) -> np.ndarray:
     """Points PREVIEW_AHEAD metres past the nearest waypoint, in the payload frame (B, 8);
-    past the end the path is continued straight along its last tangent."""
+    past the end the path is continued straight along its last tangent. ``part``: each
+    row's part of a joined path (TrackedPath.joined)."""
     s_q = path.s[nearest][:, None] + np.asarray(PREVIEW_AHEAD)[None, :]
-    over = np.maximum(s_q - path.length, 0.0)
-    pts = path.point_at(np.minimum(s_q, path.length).ravel()).reshape(*s_q.shape, 2)
-    end_yaw = path.tangent_yaw[-1]
-    pts = pts + over[..., None] * np.array([np.cos(end_yaw), np.sin(end_yaw)])
+    if part is None:
+        length, end_yaw = path.length, path.tangent_yaw[-1]
+        pts = path.point_at(np.minimum(s_q, length).ravel()).reshape(*s_q.shape, 2)
+    else:
+        length, end_yaw = path.lengths[part][:, None], path.end_yaw[part][:, None]
+        rows = np.repeat(part, s_q.shape[1])
+        pts = path.point_at(np.minimum(s_q, length).ravel(), rows).reshape(*s_q.shape, 2)
+    over = np.maximum(s_q - length, 0.0)
+    pts = pts + over[..., None] * np.stack([np.cos(end_yaw), np.sin(end_yaw)], axis=-1)
     d = pts - payload[:, None, :2]
     c, s = np.cos(payload[:, 2])[:, None], np.sin(payload[:, 2])[:, None]
     x, y = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
@@ -224,9 +231,15 @@ class PathTask:
     """Tracks B payloads along one path: errors, observation, reward, terminations."""
 
     def __init__(self, path: TrackedPath, batch: int = 1, config: TaskConfig | None = None,
-                 control_dt: float = 0.02):
+                 control_dt: float = 0.02, part: np.ndarray | None = None):
+        """``path`` may be joined (TrackedPath.joined): ``part`` then says which of its
+        paths each of the B worlds follows, and one call evaluates them all."""
         self.path = path
         self.batch = batch
+        if path.parts > 1 and part is None:
+            raise ValueError("PathTask on a joined path needs the part of each world")
+        self.part = None if part is None else np.asarray(part, dtype=np.int64).reshape(batch)
+        self._length = path.length if self.part is None else path.lengths[self.part]
         self.config = config or TaskConfig()
         self.dt = control_dt
         self.prev_action = np.zeros((batch, ACT_DIM))
@@ -240,10 +253,12 @@ class PathTask:
         ids = np.arange(self.batch) if env_ids is None else np.asarray(env_ids)
         self.prev_action[ids] = 0.0
         xy = poses[ids, 2, :2]
+        part = None if self.part is None else self.part[ids]
+        start = 0 if part is None else self.path.part_start[part]
         # Prefer the start of the path (a closed path's start is also its end).
-        near_start = self.path.nearest_index(xy, hint=0, window=SEARCH_WINDOW)
+        near_start = self.path.nearest_index(xy, hint=start, window=SEARCH_WINDOW, part=part)
         far = np.hypot(*(self.path.points[near_start] - xy).T) > CTE_LIMIT
-        self._hint[ids] = np.where(far, self.path.nearest_index(xy), near_start)
+        self._hint[ids] = np.where(far, self.path.nearest_index(xy, part=part), near_start)
         self._prev_xy[ids] = poses[ids, 2, :2]
         prev_xy = self._prev_xy.copy()
         r = self.evaluate(poses, payload_z, time=np.zeros(self.batch), action=None)
@@ -254,16 +269,17 @@ class PathTask:
         """Errors, observation, reward and terminations after a step with ``action`` (the
         sanitized action that was sent; None: no step, the previous action stays)."""
         xy, yaw = poses[:, 2, :2], poses[:, 2, 2]
-        cte, he, idx = self.path.paper_errors(xy, yaw, hint=self._hint, window=SEARCH_WINDOW)
+        cte, he, idx = self.path.paper_errors(xy, yaw, hint=self._hint, window=SEARCH_WINDOW,
+                                              part=self.part)
         geo_cte, geo_he, s_proj = self.path.geometric_errors(xy, yaw, hint=idx,
-                                                             window=SEARCH_WINDOW)
+                                                             window=SEARCH_WINDOW, part=self.part)
         self._hint = idx
         signed_cte = np.where(geo_cte >= 0.0, 1.0, -1.0) * cte
         prev = self.prev_action
         act = prev if action is None else np.asarray(action, dtype=float).reshape(self.batch, -1)
         obs = observation(poses, cte, he, act)
-        extra = np.concatenate([signed_cte[:, None], path_preview(self.path, poses[:, 2], idx)],
-                               axis=1)
+        extra = np.concatenate(
+            [signed_cte[:, None], path_preview(self.path, poses[:, 2], idx, self.part)], axis=1)
         d_r = obs[:, 0]
         vel = (xy - self._prev_xy) / self.dt
         desired = self.path.tangent_yaw[idx]
@@ -274,8 +290,8 @@ class PathTask:
         off_path = cte >= CTE_LIMIT
         bad_distance = (d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])
         # Near the last waypoint *having come along the path* (a closed path starts there).
-        success = ((self.path.distance_to_end(xy) <= GOAL_RADIUS)
-                   & (s_proj >= self.path.length - 2 * GOAL_RADIUS))
+        success = ((self.path.distance_to_end(xy, self.part) <= GOAL_RADIUS)
+                   & (s_proj >= self._length - 2 * GOAL_RADIUS))
         timeout = np.asarray(time) >= self.config.time_limit
         terms = reward_terms(self.config.reward, e_c=cte, e_h=he, geo_cte=geo_cte,
                              geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,

@@ -410,8 +410,8 @@ def test_batch_of_64_on_a_dense_path_searches_only_the_window(monkeypatch):
     examined = []
     real = path._candidates
 
-    def counting(q, h, window, items):
-        for rows, idx, mask in real(q, h, window, items):
+    def counting(q, h, window, items, part=None):
+        for rows, idx, mask in real(q, h, window, items, part):
             examined.append(int(mask.sum()) if mask is not None else len(rows) * idx.size)
             yield rows, idx, mask
 

@@ -170,3 +170,65 @@ def test_episode_uses_the_task_and_reports_both_metrics():
     s = ep.summary()
     assert s["samples"] == 5 and not s["dropped"] and not s["completed"]
     assert {"cte_rmse", "he_rmse", "geo_cte_rmse", "geo_he_rmse"} <= set(s)
+
+
+def test_a_joined_path_answers_each_world_against_its_own_path():
+    """One PathTask over worlds on different paths (what a training worker runs) gives
+    each world what a PathTask on its own path gives: the same nearest waypoints and
+    flags exactly, the same numbers to rounding (arc lengths are offset per part)."""
+    paths = [P.TrackedPath(P.straight(3.0, 0.005)), P.TrackedPath(P.arc(0.8, math.pi, 0.1)),
+             P.TrackedPath(P.figure_eight(1.5)), P.TrackedPath(P.lane_change())]
+    joined = P.TrackedPath.joined(paths)
+    part = np.array([0, 1, 2, 3, 1, 2, 0, 3])
+    rng = np.random.default_rng(4)
+    cfg = TaskConfig(reward="precise")
+    own = [PathTask(paths[k], 1, cfg) for k in part]
+    many = PathTask(joined, len(part), cfg, part=part)
+
+    def poses_near(s):
+        out = []
+        for k, si in zip(part, s, strict=True):
+            x, y, yaw = paths[k].pose_at(si)
+            dx, dy, dyaw = rng.normal(0, 0.05), rng.normal(0, 0.05), rng.normal(0, 0.1)
+            c, sn = math.cos(yaw), math.sin(yaw)
+            pay = (x + dx, y + dy, yaw + dyaw)
+            out.append([(pay[0] + 0.275 * c, pay[1] + 0.275 * sn, yaw),
+                        (pay[0] - 0.275 * c, pay[1] - 0.275 * sn, yaw), pay])
+        return np.array(out)
+
+    s = np.zeros(len(part))
+    z = np.full(len(part), 0.55)
+    p0 = poses_near(s)
+    got, want = [many.reset(p0, z)], [[t.reset(p0[i:i + 1], z[:1]) for i, t in enumerate(own)]]
+    for step in range(1, 40):
+        s = s + 0.1 * rng.uniform(0.5, 1.5, len(part))
+        s = np.minimum(s, [paths[k].length for k in part])
+        poses, act = poses_near(s), rng.uniform(-0.5, 0.5, (len(part), 5))
+        time = np.full(len(part), 0.02 * step)
+        got.append(many.evaluate(poses, z, time, act))
+        want.append([t.evaluate(poses[i:i + 1], z[:1], time[:1], act[i:i + 1])
+                     for i, t in enumerate(own)])
+    assert any(r.success.any() for r in got)  # the ends were reached, per path
+    for g, ws in zip(got, want, strict=True):
+        for i, w in enumerate(ws):
+            assert g.nearest[i] - joined.part_start[part[i]] == w.nearest[0]
+            for flag in ("done", "success", "dropped", "off_path", "bad_distance", "timeout"):
+                assert getattr(g, flag)[i] == getattr(w, flag)[0], flag
+            for name in ("obs", "extra", "reward", "paper_cte", "geo_cte", "geo_he",
+                         "progress"):
+                np.testing.assert_allclose(getattr(g, name)[i], getattr(w, name)[0],
+                                           rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_a_joined_path_refuses_queries_without_parts():
+    joined = P.TrackedPath.joined([P.TrackedPath(P.straight(2.0)),
+                                   P.TrackedPath(P.straight(3.0))])
+    with pytest.raises(ValueError, match="part"):
+        joined.nearest_index([0.5, 0.0])
+    with pytest.raises(ValueError, match="part"):
+        PathTask(joined, 2)
+    with pytest.raises(ValueError, match="part must be in"):
+        joined.nearest_index(np.zeros((1, 2)), part=[2])
+    # A part's own waypoints only, even where another part's are nearer.
+    far = joined.nearest_index(np.array([[2.9, 0.0]]), part=[0])
+    assert far[0] == joined.part_stop[0] - 1

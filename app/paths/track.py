@@ -7,10 +7,16 @@ queries) and both tracking errors (see DESIGN.md section 2):
   0.05 m).
 - :meth:`TrackedPath.geometric_errors`: projection onto the polyline; signed cross-track
   error (positive when the payload is left of the path, REP 103) and the tangent there.
+
+:meth:`TrackedPath.joined` makes one object of several paths ("parts"): each query row then
+names its part and is answered against that path alone, in one batched call. A training
+worker whose worlds follow 16 different paths evaluates them all at once; the per-call
+overhead of numpy on small arrays made one call per path cost more than the physics.
 """
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -47,6 +53,61 @@ class TrackedPath:
         yaw = np.arctan2(seg[:, 1], seg[:, 0])
         self.tangent_yaw = np.concatenate([yaw, yaw[-1:]])
         self.spacing = float(np.median(np.sqrt(self._seg_len2)))
+        self._one_part()
+
+    def _one_part(self) -> None:
+        """Part bookkeeping of a single path: waypoints [0, N), searched by arc length."""
+        n = len(self.points)
+        self.parts = 1
+        self.part_start = np.array([0])
+        self.part_stop = np.array([n])
+        self.lengths = np.array([self.length])
+        self.end_yaw = self.tangent_yaw[-1:].copy()
+        self._part_base = np.zeros(1)
+        self._s_key = self.s  # non-decreasing over all waypoints: what searchsorted reads
+
+    @classmethod
+    def joined(cls, paths: list[TrackedPath]) -> TrackedPath:
+        """Several paths as one object of ``len(paths)`` parts. Arrays indexed by waypoint
+        (``points``, ``s``, ``tangent_yaw``) are the parts' concatenated, ``s`` each part's
+        own arc length; every query takes ``part`` (one per row) and never leaves it.
+        ``length`` is undefined (NaN): read ``lengths[part]``."""
+        if not paths:
+            raise ValueError("joined: no paths")
+        self = cls.__new__(cls)
+        self.source = "+".join(p.source for p in paths)
+        self.points = np.concatenate([p.points for p in paths])
+        self.s = np.concatenate([p.s for p in paths])
+        self.tangent_yaw = np.concatenate([p.tangent_yaw for p in paths])
+        # Segment i joins waypoints i and i+1; the one from a part's last waypoint to the
+        # next part's first is never searched (a zero placeholder of unit length).
+        gap = np.zeros((1, 2))
+        self._seg = np.concatenate([a for p in paths for a in (p._seg, gap)][:-1])
+        self._seg_len2 = np.concatenate([a for p in paths for a in (p._seg_len2, [1.0])][:-1])
+        self._px, self._py = self.points[:, 0].copy(), self.points[:, 1].copy()
+        self._sx, self._sy = self._seg[:, 0].copy(), self._seg[:, 1].copy()
+        counts = np.array([len(p) for p in paths])
+        self.parts = len(paths)
+        self.part_stop = np.cumsum(counts)
+        self.part_start = self.part_stop - counts
+        self.lengths = np.array([p.length for p in paths])
+        self.length = math.nan
+        self.end_yaw = np.array([p.tangent_yaw[-1] for p in paths])
+        self.spacing = float(np.median([p.spacing for p in paths]))
+        # Each part's arc length shifted past the previous parts' (whole metres apart).
+        self._part_base = np.concatenate([[0.0], np.cumsum(np.ceil(self.lengths) + 1.0)[:-1]])
+        self._s_key = self.s + np.repeat(self._part_base, counts)
+        return self
+
+    def _parts(self, part, n: int) -> np.ndarray:
+        if part is None:
+            if self.parts != 1:
+                raise ValueError("a joined path needs the part of each query")
+            return np.zeros(n, dtype=np.int64)
+        part = np.broadcast_to(np.asarray(part, dtype=np.int64), (n,))
+        if len(part) and (part.min() < 0 or part.max() >= self.parts):
+            raise ValueError(f"part must be in [0, {self.parts}), got {part.min()}..{part.max()}")
+        return part
 
     @classmethod
     def from_file(cls, file: str | os.PathLike) -> TrackedPath:
@@ -57,24 +118,33 @@ class TrackedPath:
 
     # -- search --------------------------------------------------------------------------------
 
-    def _window(self, hint, window: float, n: int, items: int) -> tuple[np.ndarray, np.ndarray]:
-        """Index ranges [lo, hi) of waypoints (or segments) within ``window`` of the hints."""
+    def _window(self, hint, window: float, n: int, items: int, part: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Index ranges [lo, hi) of waypoints (or segments) within ``window`` of the hints,
+        inside each row's part."""
         h = np.broadcast_to(np.clip(np.asarray(hint, dtype=np.int64), 0, len(self) - 1), (n,))
-        centre = self.s[h]
-        lo = np.searchsorted(self.s, centre - window, side="left")
-        hi = np.searchsorted(self.s, centre + window, side="right")
+        centre = self._s_key[h]
+        lo = np.searchsorted(self._s_key, centre - window, side="left")
+        hi = np.searchsorted(self._s_key, centre + window, side="right")
+        first, stop = self.part_start[part], self.part_stop[part]
         if items == len(self) - 1:  # segments: include the ones that straddle the edges
-            lo = np.maximum(lo - 1, 0)
-            hi = np.minimum(hi, items)
+            lo = np.maximum(lo - 1, first)
+            hi = np.minimum(hi, stop - 1)
+        elif self.parts > 1:
+            lo, hi = np.maximum(lo, first), np.minimum(hi, stop)
         return lo, np.maximum(hi, lo + 1)
 
-    def _candidates(self, q: np.ndarray, hint, window, items: int):
+    def _candidates(self, q: np.ndarray, hint, window, items: int, part=None):
         """Yield ``(rows, idx, mask)`` blocks: the candidate indices for each query row.
 
         Without a hint ``idx`` is ``arange(items)`` for every row (processed in chunks);
         with one it is a ``(rows, width)`` matrix of indices and ``mask`` marks the valid ones.
+        A joined path searches each row's whole part when there is no hint.
         """
         n = len(q)
+        part = self._parts(part, n)
+        if self.parts > 1 and (hint is None or window is None):
+            hint, window = self.part_start[part], math.inf
         if hint is None or window is None:
             step = max(1, _GLOBAL_CHUNK // items)
             cols = np.arange(items)[None, :]
@@ -83,7 +153,7 @@ class TrackedPath:
             return
         if window < 0:
             raise ValueError(f"window must be >= 0, got {window}")
-        lo, hi = self._window(hint, float(window), n, items)
+        lo, hi = self._window(hint, float(window), n, items, part)
         width = int((hi - lo).max())
         idx = lo[:, None] + np.arange(width)[None, :]
         mask = idx < hi[:, None]
@@ -107,23 +177,23 @@ class TrackedPath:
             raise ValueError(f"xy must have shape (2,) or (B, 2), got {np.shape(xy)}")
         return q, single
 
-    def _nearest(self, q: np.ndarray, hint, window) -> np.ndarray:
+    def _nearest(self, q: np.ndarray, hint, window, part=None) -> np.ndarray:
         out = np.empty(len(q), dtype=np.int64)
-        for rows, idx, mask in self._candidates(q, hint, window, len(self)):
+        for rows, idx, mask in self._candidates(q, hint, window, len(self), part):
             dx = self._px[idx] - q[rows, 0, None]
             dy = self._py[idx] - q[rows, 1, None]
             out[rows] = self._pick(idx, dx * dx + dy * dy, mask)[1]
         return out
 
-    def nearest_index(self, xy, hint=None, window: float | None = None):
+    def nearest_index(self, xy, hint=None, window: float | None = None, part=None):
         """Index of the nearest waypoint (Euclidean); see the class docstring for hints."""
         q, single = self._as_batch(xy)
-        idx = self._nearest(q, hint, window)
+        idx = self._nearest(q, hint, window, part)
         return int(idx[0]) if single else idx
 
     # -- errors --------------------------------------------------------------------------------
 
-    def paper_errors(self, xy, yaw, hint=None, window: float | None = None):
+    def paper_errors(self, xy, yaw, hint=None, window: float | None = None, part=None):
         """The paper's errors ``(cte, he, idx)`` for payload position(s) and yaw(s).
 
         ``idx`` is the nearest waypoint, ``cte`` the distance to it (>= 0) and ``he`` the
@@ -131,14 +201,14 @@ class TrackedPath:
         the last waypoint) and the payload yaw.
         """
         q, single = self._as_batch(xy)
-        idx = self._nearest(q, hint, window)
+        idx = self._nearest(q, hint, window, part)
         cte = np.hypot(*(q - self.points[idx]).T)
         he = wrap_angle(self.tangent_yaw[idx] - np.asarray(yaw, dtype=np.float64))
         if single:
             return float(cte[0]), float(np.ravel(he)[0]), int(idx[0])
         return cte, np.broadcast_to(he, cte.shape).copy(), idx
 
-    def geometric_errors(self, xy, yaw, hint=None, window: float | None = None):
+    def geometric_errors(self, xy, yaw, hint=None, window: float | None = None, part=None):
         """Errors against the polyline itself: ``(cte_signed, he, s_proj)``.
 
         The payload is projected onto the nearest segment; ``cte_signed`` is the distance to
@@ -147,7 +217,7 @@ class TrackedPath:
         length of the projection.
         """
         q, single = self._as_batch(xy)
-        seg_idx, t, d2 = self._project(q, hint, window)
+        seg_idx, t, d2 = self._project(q, hint, window, part)
         seg = self._seg[seg_idx]
         rel = q - self.points[seg_idx]
         cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
@@ -158,12 +228,12 @@ class TrackedPath:
             return float(cte[0]), float(np.ravel(he)[0]), float(s_proj[0])
         return cte, np.broadcast_to(he, cte.shape).copy(), s_proj
 
-    def _project(self, q: np.ndarray, hint, window):
+    def _project(self, q: np.ndarray, hint, window, part=None):
         """Nearest segment, its parameter t in [0, 1] and the squared distance, per query."""
         best_j = np.empty(len(q), dtype=np.int64)
         best_t = np.empty(len(q))
         best_d2 = np.empty(len(q))
-        for rows, idx, mask in self._candidates(q, hint, window, len(self) - 1):
+        for rows, idx, mask in self._candidates(q, hint, window, len(self) - 1, part):
             ax, ay = self._sx[idx], self._sy[idx]
             rx = q[rows, 0, None] - self._px[idx]
             ry = q[rows, 1, None] - self._py[idx]
@@ -178,15 +248,20 @@ class TrackedPath:
 
     # -- misc ----------------------------------------------------------------------------------
 
-    def distance_to_end(self, xy):
-        """Euclidean distance from position(s) to the last waypoint."""
+    def distance_to_end(self, xy, part=None):
+        """Euclidean distance from position(s) to the last waypoint (of each row's part)."""
         q, single = self._as_batch(xy)
-        d = np.hypot(*(q - self.points[-1]).T)
+        end = self.points[-1] if part is None else self.points[self.part_stop[part] - 1]
+        d = np.hypot(*(q - end).T)
         return float(d[0]) if single else d
 
-    def point_at(self, s) -> np.ndarray:
-        """Point(s) at arc length ``s`` (clamped to the path)."""
-        return _interp_xy(self.s, self.points, np.clip(s, 0.0, self.length))
+    def point_at(self, s, part=None) -> np.ndarray:
+        """Point(s) at arc length ``s`` (clamped to the path, or to each value's part)."""
+        if part is None:
+            return _interp_xy(self.s, self.points, np.clip(s, 0.0, self.length))
+        part = np.asarray(part)
+        key = np.clip(s, 0.0, self.lengths[part]) + self._part_base[part]
+        return _interp_xy(self._s_key, self.points, key)
 
     def pose_at(self, s: float) -> tuple[float, float, float]:
         """``(x, y, yaw)`` at arc length ``s`` (clamped to the path): the point there and the

@@ -2,9 +2,9 @@
 
 Each worker process owns a slice of the worlds and steps them with MuJoCo; observation,
 reward and terminations come from :class:`app.task.PathTask` (the same code the browser
-and ``eval`` use), batched over the worlds that share a path, and the same action pipeline
-(``sanitize_action``, ``perturb_action``) and observation noise. The main process only sees
-arrays, so PPO runs there while the workers are idle, and vice versa.
+and ``eval`` use), batched over all of a worker's worlds (a joined path), and the same
+action pipeline (``sanitize_action``, ``perturb_action``) and observation noise. The main
+process only sees arrays, so PPO runs there while the workers are idle, and vice versa.
 
 What a step returns per world: the actor's input (the layout's, with noise), the critic's
 (noiseless, privileged: ``app.layouts.CRITIC``), the reward, done, time-out (a time limit,
@@ -98,11 +98,10 @@ class WorldBatch:
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
-        # Worlds that share a path share one batched PathTask (paths without worlds: none).
-        groups = [(k, np.flatnonzero(self.path_of == k)) for k in range(len(self.path_objs))]
-        self.groups = [g for _, g in groups if len(g)]
-        self.tasks = [PathTask(self.path_objs[k], len(g), task_cfg, CONTROL_DT)
-                      for k, g in groups if len(g)]
+        # One PathTask for all the worlds, whatever path each follows (a joined path): one
+        # batched call per step instead of one per path.
+        self.task = PathTask(P.TrackedPath.joined(self.path_objs), self.n, task_cfg,
+                             CONTROL_DT, part=self.path_of)
         self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
         self.warp = None
         if config.backend == "warp":
@@ -160,11 +159,8 @@ class WorldBatch:
         self.ep_return[local] = 0.0
         self.ep_length[local] = 0.0
         self.ep_terms[local] = 0.0
-        for k, g in enumerate(self.groups):
-            sel = np.flatnonzero(np.isin(g, local))
-            if len(sel):
-                r = self.tasks[k].reset(self.poses[g], self.payload_z[g], env_ids=sel)
-                self._store(g[sel], _rows(r, sel))
+        r = self.task.reset(self.poses, self.payload_z, env_ids=local)
+        self._store(local, _rows(r, local))
 
     def _observations(self) -> tuple[np.ndarray, np.ndarray]:
         self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.rng)
@@ -209,19 +205,14 @@ class WorldBatch:
         sent, applied = self._actions(actions)
         conversion = self.layout.follower_conversion
         crashed = self._step_worlds(applied, conversion)
-        reward = np.zeros(self.n)
-        causes = np.zeros((self.n, len(CAUSES)), dtype=bool)
-        terms = np.zeros((self.n, len(TERM_NAMES)))
-        for k, g in enumerate(self.groups):
-            # The task sees the action that was sent (clipped), as the paper's node does.
-            r = self.tasks[k].evaluate(self.poses[g], self.payload_z[g], self.times[g], sent[g])
-            self._store(g, r)
-            reward[g] = r.reward
-            fail = r.dropped | r.off_path | r.bad_distance
-            causes[g] = np.stack([r.success & ~fail, r.dropped, r.off_path, r.bad_distance,
-                                  r.timeout & ~fail & ~r.success, np.zeros(len(g), bool)],
-                                 axis=1)
-            terms[g] = np.stack([r.reward_terms[t] for t in TERM_NAMES], axis=1)
+        # The task sees the action that was sent (clipped), as the paper's node does.
+        r = self.task.evaluate(self.poses, self.payload_z, self.times, sent)
+        self._store(np.arange(self.n), r)
+        reward = r.reward.copy()
+        fail = r.dropped | r.off_path | r.bad_distance
+        causes = np.stack([r.success & ~fail, r.dropped, r.off_path, r.bad_distance,
+                           r.timeout & ~fail & ~r.success, np.zeros(self.n, bool)], axis=1)
+        terms = np.stack([r.reward_terms[t] for t in TERM_NAMES], axis=1)
         # A world the physics had to reset (it says so) ends its episode with no reward:
         # its jump back to the start would read as a huge payload speed.
         reward[crashed] = 0.0
@@ -249,8 +240,7 @@ def _rows(r, sel: np.ndarray):
 
 def split_by_path(num_envs: int, num_paths: int, num_workers: int) -> list[np.ndarray]:
     """World ids per worker: ordered by path, then cut into equal runs, so that each worker
-    evaluates few :class:`PathTask` groups (a PathTask call costs the same for 8 worlds as
-    for 16; with 128 worlds on 8 paths each worker gets 4 whole paths instead of 8 halves)."""
+    holds few whole paths (with 128 worlds on 8 paths, 4 each instead of 8 halves)."""
     ids = np.arange(num_envs)
     order = ids[np.lexsort((ids, ids % num_paths))]
     return [np.sort(part) for part in np.array_split(order, min(num_workers, num_envs))]
