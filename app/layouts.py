@@ -79,6 +79,39 @@ CRITIC = ObsLayout("critic", OBS_NAMES + EXTRA_NAMES + ("geo_cte", "geo_he"), "a
                    tuple(_po + _eo + [0.0, 0.0]), tuple(_ps + _es + [0.05, 0.1]))
 
 
+# Inputs whose sign flips under the left-right mirror of the whole world (y -> -y, yaw ->
+# -yaw): lateral coordinates, angles, yaw rates, the signed error. The rest are unchanged.
+MIRROR_ODD = frozenset({
+    "heading_error", "prev_w_e", "prev_v_fy", "prev_w_f", "ego_heading_rel_payload",
+    "payload_heading_rel_follower", "payload_y_in_ego", "follower_y_in_payload",
+    "ego_follower_heading", "follower_y_in_ego", "signed_cross_track_error",
+    *(n for n in EXTRA_NAMES if n.startswith("path_y_"))})
+
+
+def mirror(layout_name: str, follower_action: str = "relative") -> dict[str, list[float]]:
+    """What a mirror-symmetric actor needs: the sign of each input and each output under the
+    left-right mirror, and which inputs it reads (``keep``, 1 or 0).
+
+    The SE(2) adjoint's follower twist (v_fx, v_fy, w_f, in the ego frame) mirrors as
+    (+, -, -). The paper node's pair does not mirror at all (it drives the follower with
+    v_fx + v_fy, an asymmetric formula), so the paper layout is symmetric only with
+    ``follower_action="speed"``: outputs (v_e, w_e, v_f, unused, w_f), and the actor does not
+    read inputs 5-6 (the node's previous v_fx, v_fy)."""
+    lay = layout(layout_name)
+    sign = [-1.0 if n in MIRROR_ODD else 1.0 for n in lay.inputs]
+    keep = [1.0] * lay.dim
+    if lay.follower_conversion == "adjoint":
+        act = [1.0, -1.0, 1.0, -1.0, -1.0]
+    elif follower_action == "speed":
+        act = [1.0, -1.0, 1.0, 1.0, -1.0]
+        for name in ("prev_v_fx", "prev_v_fy"):
+            keep[lay.inputs.index(name)] = 0.0
+    else:
+        raise ValueError(f"a mirror-symmetric actor on the {layout_name!r} layout needs "
+                         "--follower-action speed (the node's v_fx, v_fy do not mirror)")
+    return {"obs_sign": sign, "obs_keep": keep, "act_sign": act}
+
+
 def layout(name: str) -> ObsLayout:
     try:
         return LAYOUTS[name]

@@ -28,9 +28,30 @@ class FixedScaling(nn.Module):
         return (x - self.offset) / self.scale
 
 
+class MirrorSymmetric(nn.Module):
+    """An MLP made left-right symmetric by construction: ``(f(x) + S_a f(S_o x)) / 2``.
+
+    ``S_o`` and ``S_a`` are the signs of the inputs and outputs under the mirror of the world
+    (app.layouts.mirror); the fixed normalisation has zero offset on every odd input, so the
+    normalised inputs mirror with the same signs. A left turn is then answered exactly as
+    the mirrored right turn: the policy cannot learn one side better than the other.
+    ``keep`` zeroes the inputs the actor must not read."""
+
+    def __init__(self, mlp: nn.Module, obs_sign, obs_keep, act_sign) -> None:
+        super().__init__()
+        self.mlp = mlp
+        self.register_buffer("obs_sign", torch.as_tensor(obs_sign, dtype=torch.float32))
+        self.register_buffer("obs_keep", torch.as_tensor(obs_keep, dtype=torch.float32))
+        self.register_buffer("act_sign", torch.as_tensor(act_sign, dtype=torch.float32))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x * self.obs_keep
+        return 0.5 * (self.mlp(x) + self.act_sign * self.mlp(x * self.obs_sign))
+
+
 class ScaledMLPModel(MLPModel):
     def __init__(self, obs, obs_groups, obs_set, output_dim, *, input_offset, input_scale,
-                 init_std_per_output=None, output_bias=None, **kwargs) -> None:
+                 init_std_per_output=None, output_bias=None, mirror=None, **kwargs) -> None:
         kwargs["obs_normalization"] = False
         super().__init__(obs, obs_groups, obs_set, output_dim, **kwargs)
         if len(input_offset) != self.obs_dim or len(input_scale) != self.obs_dim:
@@ -44,6 +65,11 @@ class ScaledMLPModel(MLPModel):
                 last.bias[: len(output_bias)] = torch.as_tensor(output_bias)
             if init_std_per_output is not None and self.distribution is not None:
                 self.distribution.std_param.copy_(torch.as_tensor(init_std_per_output))
+        if mirror is not None:
+            if self.distribution is not None and self.distribution.input_dim != output_dim:
+                raise ValueError("a mirror-symmetric actor needs a state-independent std")
+            self.mlp = MirrorSymmetric(self.mlp, mirror["obs_sign"], mirror["obs_keep"],
+                                       mirror["act_sign"])
 
     def update_normalization(self, obs) -> None:
         """Fixed normalisation: nothing to learn."""

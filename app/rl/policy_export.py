@@ -14,7 +14,7 @@ import torch
 from rsl_rl.algorithms import PPO
 
 from app.layouts import layout
-from app.rl.model import FollowerSpeedHead
+from app.rl.model import FollowerSpeedHead, MirrorSymmetric
 
 
 def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative"
@@ -44,7 +44,8 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     onnx.save_model(model, str(onnx_path), save_as_external_data=False)
     (out_dir / "policy.onnx.data").unlink(missing_ok=True)
     onnx.checker.check_model(str(onnx_path))
-    card = {**layout(layout_name).card(), "follower_action": follower_action}
+    card = {**layout(layout_name).card(), "follower_action": follower_action,
+            "mirror_symmetric": isinstance(getattr(policy, "mlp", None), MirrorSymmetric)}
     (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
         policy.train()

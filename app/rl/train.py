@@ -27,7 +27,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from app.layouts import CRITIC, LAYOUTS, layout
+from app.layouts import CRITIC, LAYOUTS, layout, mirror
 from app.paths import straight
 from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
@@ -62,24 +62,29 @@ class PPOConfig:
     # std is not learned but annealed linearly from init_std to init_std * std_final over
     # the run (its iterations or --max-minutes, whichever ends first).
     std_final: float | None = None
+    # A mirror-symmetric actor (app.rl.model.MirrorSymmetric): it answers a left turn
+    # exactly as the mirrored right one. Without it every paper-layout policy here failed
+    # most left 0.8 m U-turns and completed every right one.
+    symmetric: bool = False
 
     def std_at(self, progress: float) -> list[float]:
         """The scheduled action std at ``progress`` (0..1) of the run."""
         frac = 1.0 - min(max(progress, 0.0), 1.0) * (1.0 - float(self.std_final))
         return [v * frac for v in self.init_std]
 
-    def runner_cfg(self, layout_name: str) -> dict:
+    def runner_cfg(self, layout_name: str, follower_action: str = "relative") -> dict:
         """rsl-rl's configuration dictionary (actor: the layout; critic: privileged)."""
         lay = layout(layout_name)
         model = {"class_name": "app.rl.model:ScaledMLPModel",
                  "hidden_dims": list(self.hidden_dims), "activation": self.activation}
+        sym = {"mirror": mirror(layout_name, follower_action)} if self.symmetric else {}
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
             "multi_gpu": None,
             "actor": {**model, "input_offset": list(lay.offset), "input_scale": list(lay.scale),
                       "init_std_per_output": list(self.init_std),
-                      "output_bias": list(self.output_bias),
+                      "output_bias": list(self.output_bias), **sym,
                       "distribution_cfg": {"class_name": "GaussianDistribution",
                                            "init_std": 1.0,
                                            "learn_std": self.std_final is None}},
@@ -178,7 +183,9 @@ def git_commit() -> str:
 def build_algorithm(venv: RslVecEnv, config: TrainConfig) -> PPO:
     with _quiet():
         return PPO.construct_algorithm(venv.get_observations(),
-                                       venv, config.ppo.runner_cfg(config.env.layout), "cpu")
+                                       venv, config.ppo.runner_cfg(config.env.layout,
+                                                                  config.env.follower_action),
+                                       "cpu")
 
 
 def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig) -> None:
@@ -238,6 +245,21 @@ def _start(alg: PPO, config: TrainConfig, log_dir: Path, resume: Path | None) ->
     if config.warm_start:
         _warm_start(alg, config, log_dir)
     return 0
+
+
+def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
+    """Why ``resume`` cannot continue as ``config`` (a different network), or None."""
+    try:
+        saved = torch.load(str(resume), weights_only=False, map_location="cpu")["config"]
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
+        return f"{resume} is not a training checkpoint ({type(exc).__name__})"
+    for part, key, default in (("env", "layout", None), ("env", "follower_action", "relative"),
+                               ("ppo", "symmetric", False)):
+        was = saved.get(part, {}).get(key, default)
+        now = getattr(getattr(config, part), key)
+        if was is not None and was != now:
+            return f"{resume} was trained with {key} = {was!r}, this run has {now!r}"
+    return None
 
 
 def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
@@ -383,6 +405,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--std-final", type=float, default=None,
                    help="anneal the action std (not learned) linearly to this fraction of its "
                         "initial value over the run (default: rsl-rl learns the std)")
+    p.add_argument("--symmetric", action="store_true",
+                   help="a mirror-symmetric actor: left turns answered as mirrored right ones "
+                        "(preview layout, or paper with --follower-action speed)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
@@ -401,7 +426,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
                       init_std=tuple(v * args.std_scale for v in PPOConfig.init_std),
-                      std_final=args.std_final),
+                      std_final=args.std_final, symmetric=args.symmetric),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
@@ -419,6 +444,11 @@ def main(argv: list[str]) -> int:
         p.error("--seed: must be >= 0")
     if args.follower_action == "speed" and args.layout != "paper":
         p.error("--follower-action speed: for the paper layout (its node's formula) only")
+    if args.symmetric:
+        try:
+            mirror(args.layout, args.follower_action)
+        except ValueError as exc:
+            p.error(f"--symmetric: {exc}")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
@@ -426,6 +456,8 @@ def main(argv: list[str]) -> int:
         p.error(f"--resume: no checkpoint at {resume}")
     log_dir = Path(args.log_dir or ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S"))
     config = config_from_args(args)
+    if resume is not None and (why := resume_mismatch(resume, config)):
+        p.error(f"--resume: {why}")
     summary = train(config, log_dir, resume, progress=not args.no_progress)
     print(json.dumps(summary))
     return 0
