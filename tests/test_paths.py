@@ -454,3 +454,22 @@ def test_pose_at_is_the_point_and_the_heading_there():
     assert path.pose_at(1.0) == pytest.approx((1.0, 0.0, np.pi / 2))  # on the corner
     assert path.pose_at(1.5) == pytest.approx((1.0, 0.5, 0.0))  # the next waypoint's heading
     assert path.pose_at(99.0) == pytest.approx((2.0, 1.0, 0.0))  # clamped to the end
+
+
+def test_training_validation_and_test_routes_never_overlap():
+    """Three seed streams: a policy is trained on one, chosen on another and reported on a
+    third; none of them is a ``table`` path or a file in paths/."""
+    from app.rl.routes import TEST, TRAIN, VALIDATION, routes
+    from app.rl.validate import validation_paths
+
+    sets = {s: routes(8, 0, s) for s in (TRAIN, VALIDATION, TEST)}
+    names = [n for rs in sets.values() for n, _ in rs]
+    assert len(set(names)) == len(names)
+    firsts = {s: [tuple(np.round(p[5], 6)) for _, p in rs] for s, rs in sets.items()}
+    assert not set(firsts[TRAIN]) & set(firsts[VALIDATION])
+    assert not set(firsts[TEST]) & (set(firsts[TRAIN]) | set(firsts[VALIDATION]))
+    val, test = validation_paths(3), validation_paths(3, test=True)
+    assert len(val) == len(test) == 6
+    assert all(n.startswith("test_") for n, _ in test)
+    for (_, a), (_, b) in zip(val, test, strict=True):
+        assert a.shape != b.shape or not np.allclose(a, b)

@@ -15,7 +15,7 @@ import numpy as np
 from app import paths as P
 
 MIN_RADIUS = 0.8  # m, the drawing tool's smoothing radius
-TRAIN, VALIDATION = 0, 1  # seed streams
+TRAIN, VALIDATION, TEST = 0, 1, 2  # seed streams (TEST: for the figures, never selected on)
 
 
 def _radius(rng: np.random.Generator, low: float, high: float) -> float:
@@ -62,5 +62,5 @@ def routes(count: int, seed: int, stream: int = TRAIN, length: float = 14.0
            ) -> list[tuple[str, np.ndarray]]:
     """``count`` named paths from a seed stream (training and validation never overlap)."""
     rng = np.random.default_rng([stream, seed])
-    kind = "train" if stream == TRAIN else "val"
+    kind = {TRAIN: "train", VALIDATION: "val", TEST: "test"}[stream]
     return [(f"{kind}_{seed}_{i}", random_route(rng, length)) for i in range(count)]

@@ -20,19 +20,27 @@ from pathlib import Path
 import numpy as np
 
 from app import paths as P
-from app.rl.routes import VALIDATION, routes
+from app.rl.routes import TEST, VALIDATION, routes
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
 
 
-def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True) -> np.ndarray:
+def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead: float = 1.5
+           ) -> np.ndarray:
     k = (1.0 if left else -1.0) / radius
-    return P._arc_line([(1.5, 0.0), (math.pi * radius, k), (1.5, 0.0)], spacing)
+    return P._arc_line([(lead, 0.0), (math.pi * radius, k), (1.5, 0.0)], spacing)
 
 
-def validation_paths(count: int = 6) -> list[tuple[str, np.ndarray]]:
+def validation_paths(count: int = 6, test: bool = False) -> list[tuple[str, np.ndarray]]:
     """Held-out routes and 180-degree turns at 0.8 m: left (dense and sparse) and right (a
-    left turn is the paper node's hard case: its follower formula nears its singularity)."""
+    left turn is the paper node's hard case: its follower formula nears its singularity).
+    ``test``: the test set instead, for reported figures: routes of another seed stream,
+    never used to choose a checkpoint, and the turns with a longer lead-in (right sparse
+    instead of left sparse)."""
+    if test:
+        return [*routes(count, 0, TEST, length=10.0), ("test_u_turn_0.8m", u_turn(lead=2.0)),
+                ("test_u_turn_0.8m_right_sparse", u_turn(spacing=0.1, left=False, lead=2.0)),
+                ("test_u_turn_0.8m_right", u_turn(left=False, lead=2.0))]
     return [*routes(count, 0, VALIDATION, length=10.0), ("u_turn_0.8m", u_turn()),
             ("u_turn_0.8m_sparse", u_turn(spacing=0.1)),
             ("u_turn_0.8m_right", u_turn(left=False))]
@@ -49,16 +57,16 @@ def _run(job) -> dict:
     return r
 
 
-def validate(policy: str, count: int = 6, workers: int = 2) -> dict:
-    jobs = [(policy, name, pts, pl, h) for name, pts in validation_paths(count)
+def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False) -> dict:
+    jobs = [(policy, name, pts, pl, h) for name, pts in validation_paths(count, test)
             for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
         results = pool.map(_run, jobs)
     dense = [r for r in results if r["spacing"] < 0.05]
     sparse = [r for r in results if r["spacing"] >= 0.05]
-    turns = [r for r in results if r["path"].startswith("u_turn")]
+    turns = [r for r in results if "u_turn" in r["path"]]
     summary = {
-        "policy": policy, "episodes": len(results),
+        "policy": policy, "set": "test" if test else "validation", "episodes": len(results),
         "dropped": sum(r["dropped"] for r in results),
         "completed": sum(r["completed"] for r in results),
         "cte_rmse_dense": float(np.mean([r["cte_rmse"] for r in dense])) if dense else None,
@@ -66,9 +74,9 @@ def validate(policy: str, count: int = 6, workers: int = 2) -> dict:
         "he_rmse": float(np.mean([r["he_rmse"] for r in results])),
         "cte_max_u_turn": float(max(r["cte_max"] for r in turns)),
         "cte_max_u_turn_left": float(max(r["cte_max"] for r in turns
-                                         if not r["path"].endswith("_right"))),
+                                         if "_right" not in r["path"])),
         "cte_max_u_turn_right": float(max(r["cte_max"] for r in turns
-                                          if r["path"].endswith("_right"))),
+                                          if "_right" in r["path"])),
         "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
     }
     summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
@@ -84,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--last", type=int, default=0, help="only the last N exports of a run")
     p.add_argument("--out", help="JSON lines file to append the summaries to")
     p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
+    p.add_argument("--test", action="store_true",
+                   help="the test set (another seed stream; report it, never select on it)")
     args = p.parse_args(argv)
     files: list[Path] = []
     for t in map(Path, args.targets):
@@ -97,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
             files.append(t)
     best = None
     for f in files:
-        s = validate(str(f), args.count, args.workers)
+        s = validate(str(f), args.count, args.workers, args.test)
         ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
