@@ -144,6 +144,34 @@ def paper_node_follower_speed(ego, follower, rel) -> float:
 FOLLOWER_CONVERSIONS = ("adjoint", "paper_node")
 
 
+def follower_commands(conversion: str, ego: np.ndarray, follower: np.ndarray, rel: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`follower_command` for a batch: world poses ``ego`` and ``follower`` (n, 3) and
+    relative twists ``rel`` (n, 3) give the follower's (v, w) and the dropped lateral speed,
+    each (n,). The simulation's path (one call for all of a batch's worlds); the formulas
+    are the scalar functions', term for term, and tests compare the two."""
+    ex, ey, eyaw = ego[:, 0], ego[:, 1], ego[:, 2]
+    fx, fy, fyaw = follower[:, 0], follower[:, 1], follower[:, 2]
+    vx, vy, w = rel[:, 0], rel[:, 1], rel[:, 2]
+    if conversion == "paper_node":  # paper_node_follower_speed
+        d = eyaw - fyaw
+        a, c = np.cos(d), np.sin(-d)
+        ce, se = np.cos(eyaw), np.sin(eyaw)
+        b = w * (fy * ce + ex * se - ey * ce - fx * se)
+        dd = w * (ex * ce - fx * ce + ey * se - fy * se)
+        den = a + c
+        ok = np.abs(den) >= 1e-6
+        v = np.where(ok, ((vx + vy) - (b + dd)) / np.where(ok, den, 1.0), 0.0)
+        return v, w.copy(), np.zeros(len(v))
+    # follower_body_twist_scalar: T_FE = T_F^-1 T_E, the ego's pose in the follower frame.
+    c, s = np.cos(fyaw), np.sin(fyaw)
+    dx, dy = ex - fx, ey - fy
+    px, py = c * dx + s * dy, -s * dx + c * dy
+    th = eyaw - fyaw
+    ct, st = np.cos(th), np.sin(th)
+    return ct * vx - st * vy + py * w, w.copy(), st * vx + ct * vy - px * w
+
+
 def follower_command(conversion: str, ego, follower, rel) -> tuple[float, float, float]:
     """The follower's executable body twist (v, w) and the lateral speed it cannot execute,
     from its twist relative to the ego: through the adjoint (ours) or the paper node's

@@ -174,6 +174,18 @@ def test_follower_body_twist_scalar_matches_array(ego, follower, rel):
     np.testing.assert_allclose(scalar, array, atol=1e-9)
 
 
+@SETTINGS
+@given(st.lists(st.tuples(poses, poses, twists), min_size=1, max_size=5))
+def test_batched_follower_commands_match_the_scalar_ones(rows):
+    """The simulation's batched conversion (every world at once) against the scalar one."""
+    ego, fol, rel = (np.array([r[i] for r in rows], dtype=float) for i in range(3))
+    for conversion in G.FOLLOWER_CONVERSIONS:
+        got = np.stack(G.follower_commands(conversion, ego, fol, rel), axis=1)
+        want = [G.follower_command(conversion, tuple(e), tuple(f), tuple(v))
+                for e, f, v in zip(ego, fol, rel, strict=True)]
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_aligned_follower_forward_motion_is_its_own():
     """Follower straight behind the ego, same heading: relative (v, 0, 0) is body (v, 0, 0)."""
     np.testing.assert_allclose(G.follower_body_twist([-0.55, 0, 0], [0.5, 0, 0]),

@@ -10,7 +10,8 @@ import pytest
 from app import geometry as G
 from app.model import dimensions as D
 from app.model import scene
-from app.sim.lowlevel import LowLevelConfig
+from app.sim.batch import apply_commands, step_worlds
+from app.sim.lowlevel import FirmwareBatch, LowLevelConfig
 from app.sim.world import CONTROL_DT, SimConfig, World
 
 STRAIGHT = (0.5, 0.0, 0.5, 0.0, 0.0)
@@ -445,3 +446,74 @@ def test_the_mouse_spring_belongs_to_the_world():
     world.grab("ego", world.state().ego[:3])
     world.reset()
     assert world.spring is None and not world.data.xfrc_applied.any()
+
+
+# ------------------------------------------------------------------ batched stepping
+BATCH_CONFIGS = [SimConfig(seed=1), SimConfig(height=0.2, actuator_delay=0.01, seed=2),
+                 SimConfig(height="mid", follower_height=0.18, roll_levelling=False,
+                           actuator_delay=0.02, seed=3)]
+
+
+def _batch_and_alone():
+    fw = FirmwareBatch(2 * len(BATCH_CONFIGS), CONTROL_DT)
+    batch = [World(c, firmware=fw, index=i) for i, c in enumerate(BATCH_CONFIGS)]
+    return batch, [World(c) for c in BATCH_CONFIGS]
+
+
+def _same(a: World, b: World, msg: str) -> None:
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos, err_msg=msg)
+    np.testing.assert_array_equal(a.data.qvel, b.data.qvel, err_msg=msg)
+    np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl, err_msg=msg)
+    np.testing.assert_array_equal(a.state().body_twists, b.state().body_twists, err_msg=msg)
+    np.testing.assert_array_equal(a.model.actuator_gainprm, b.model.actuator_gainprm,
+                                  err_msg=msg)
+
+
+@pytest.mark.parametrize("conversion", ["adjoint", "paper_node"])
+def test_batched_stepping_is_single_world_stepping(conversion):
+    """Worlds on one firmware batch (a training worker's), stepped together, follow the
+    same worlds stepped alone bit for bit: leg height changes (gain scheduling), a bump
+    under one side (roll levelling), actuator delays and a physics reset."""
+    batch, alone = _batch_and_alone()
+    for w in batch + alone:
+        w.add_bump(1.0, 0.15, 0.0, height=0.03, length=0.4)
+    rng = np.random.default_rng(4)
+    for i in range(120):
+        if i == 20:
+            for w in (batch[0], alone[0], batch[2], alone[2]):
+                w.set_leg_height(0.16, "ego")
+        if i == 60:
+            for w in (batch[1], alone[1]):
+                w.set_leg_height(0.25, "both")
+        if i == 90:  # world 1 blows up and is reset, alone and in the batch
+            for w in (batch[1], alone[1]):
+                w.data.qvel[:] = np.nan
+        cmd = rng.normal([0.4, 0.0, 0.4, 0.0, 0.0], 0.3, (len(batch), 5))
+        errors, qpos = step_worlds(batch, cmd, conversion)
+        want = [w.step(c, follower_conversion=conversion).physics_error
+                for w, c in zip(alone, cmd, strict=True)]
+        assert errors == want
+        assert (errors[1] is not None) == (i == 90)
+        for j, (a, b) in enumerate(zip(batch, alone, strict=True)):
+            _same(a, b, f"step {i}, world {j}")
+            np.testing.assert_array_equal(qpos[j], b.data.qpos)
+            np.testing.assert_array_equal(a.planar_poses(), b.planar_poses())
+    assert abs(alone[0].firmware[0].level_diff) > 0.005  # the bump tilted the ego
+    assert alone[2].firmware[0].level_diff == 0.0  # no levelling in world 2
+
+
+def test_batched_apply_command_is_single_world_apply_command():
+    """What the Warp backend uses: the firmware's targets and the previous ones."""
+    batch, alone = _batch_and_alone()
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        cmd = rng.normal(0.3, 0.3, (len(batch), 5))
+        lateral = apply_commands(batch, cmd, "adjoint")
+        assert lateral.tolist() == [w.apply_command(c) for w, c in zip(alone, cmd, strict=True)]
+        for a, b in zip(batch, alone, strict=True):
+            np.testing.assert_array_equal(a._ctrl_prev, b._ctrl_prev)
+            _same(a, b, "apply")
+    with pytest.raises(ValueError, match="commands"):
+        apply_commands(batch, np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="commands"):
+        step_worlds(batch, np.full((3, 5), np.nan))

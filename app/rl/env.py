@@ -32,6 +32,8 @@ from app.layouts import CRITIC, layout
 from app.model import dimensions as D
 from app.rl.routes import TRAIN, routes
 from app.rl.workers import WorkerPool
+from app.sim.batch import planar_poses_of, step_worlds
+from app.sim.lowlevel import FirmwareBatch
 from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
@@ -102,7 +104,11 @@ class WorldBatch:
         # batched call per step instead of one per path.
         self.task = PathTask(P.TrackedPath.joined(self.path_objs), self.n, task_cfg,
                              CONTROL_DT, part=self.path_of)
-        self.worlds = [World(SimConfig(seed=int(i))) for i in self.ids]
+        # The worlds share one firmware batch: their robots' firmware is one numpy
+        # computation per step (app/sim/batch.py).
+        firmware = FirmwareBatch(2 * self.n, CONTROL_DT)
+        self.worlds = [World(SimConfig(seed=int(i)), firmware=firmware, index=j)
+                       for j, i in enumerate(self.ids)]
         self.warp = None
         if config.backend == "warp":
             from app.sim.warp_backend import WarpPhysics
@@ -140,11 +146,16 @@ class WorldBatch:
             actuator_delay=float(rng.choice([0.0, 0.005, 0.01, 0.015, 0.02])),
             seed=int(rng.integers(1 << 31)))
 
-    def _read(self, i: int) -> None:
-        w = self.worlds[i]
-        self.poses[i] = w.planar_poses()
-        self.payload_z[i] = w.data.qpos[w._payload_qadr + 2]
-        self.times[i] = w.time
+    def _read(self, rows, qpos: np.ndarray | None = None) -> None:
+        """Poses, payload height and time of worlds ``rows`` (from their ``qpos`` rows,
+        if read already)."""
+        ws = [self.worlds[i] for i in rows]
+        if qpos is None:
+            qpos = np.array([w.data.qpos for w in ws])
+        w0 = self.worlds[0]
+        self.poses[rows] = planar_poses_of(w0, qpos)
+        self.payload_z[rows] = qpos[:, w0._payload_qadr + 2]
+        self.times[rows] = [w.data.time for w in ws]
 
     def _store(self, rows: np.ndarray, r) -> None:
         """Actor and critic inputs of ``rows`` from a PathTask result (same order)."""
@@ -155,7 +166,7 @@ class WorldBatch:
     def _reset_envs(self, local: np.ndarray) -> None:
         for i in local:
             self.worlds[i].reset(self._random_config(int(i)))
-            self._read(int(i))
+        self._read(local)
         self.ep_return[local] = 0.0
         self.ep_length[local] = 0.0
         self.ep_terms[local] = 0.0
@@ -186,17 +197,14 @@ class WorldBatch:
     def _step_worlds(self, applied: np.ndarray, conversion: str) -> np.ndarray:
         """One control period of every world (C MuJoCo here, or all at once with Warp);
         True where the physics had to reset a world."""
-        crashed = np.zeros(self.n, dtype=bool)
+        everyone = np.arange(self.n)
         if self.warp is not None:
-            crashed[:] = [e is not None for e in self.warp.step(applied, conversion)]
-            for i in range(self.n):
-                self._read(i)
-            return crashed
-        for i, w in enumerate(self.worlds):
-            crashed[i] = w.step(applied[i], follower_conversion=conversion
-                                ).physics_error is not None
-            self._read(i)
-        return crashed
+            errors = self.warp.step(applied, conversion)
+            self._read(everyone)
+        else:
+            errors, qpos = step_worlds(self.worlds, applied, conversion)
+            self._read(everyone, qpos)
+        return np.array([e is not None for e in errors])
 
     def step(self, actions: np.ndarray):
         """One control period of every world: (actor obs, critic obs, reward, done,

@@ -2,12 +2,12 @@
 
 The worlds keep everything but the physics: the same compiled MjSpec build, their resets and
 randomisation (payload, frictions, heights, bumps, actuator delay) and the robots' firmware
-(:meth:`World.apply_command`). :class:`WarpPhysics` copies each world's model fields that
-differ between worlds (the payload's size, mass and inertia, frictions, leg gains and what
-``mj_setConst`` derives from them) into per-world batched fields of one ``mujoco_warp``
-model, steps all worlds' four physics steps per control period at once, and writes the state
-back into each world's ``MjData``, so observation, reward and terminations still come from
-the one :class:`~app.task.PathTask`.
+(:func:`~app.sim.batch.apply_commands`, batched as for the C engine). :class:`WarpPhysics`
+copies each world's model fields that differ between worlds (the payload's size, mass and
+inertia, frictions, leg gains and what ``mj_setConst`` derives from them) into per-world
+batched fields of one ``mujoco_warp`` model, steps all worlds' four physics steps per control
+period at once, and writes the state back into each world's ``MjData``, so observation,
+reward and terminations still come from the one :class:`~app.task.PathTask`.
 
 Warp also runs on the CPU (slowly: a correctness path, tested in tests/test_warp.py); on a
 GPU the same code steps thousands of worlds. The host copies per control step (commands in,
@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from app.sim.world import DECIMATION, World
+from app.sim.batch import DECIMATION, apply_commands
+from app.sim.world import World
 
 # Model fields that differ between training worlds (checked by a test against every field
 # that mujoco_warp can batch): World edits the first group, mj_setConst derives the rest.
@@ -107,8 +108,8 @@ class WarpPhysics:
         ctrl_new = np.empty((self.n, self._nu))
         ctrl_old = np.empty((self.n, self._nu))
         delay = np.empty(self.n, dtype=np.int64)
+        apply_commands(self.worlds, commands, follower_conversion)
         for i, w in enumerate(self.worlds):
-            w.apply_command(commands[i], follower_conversion=follower_conversion)
             ctrl_new[i], ctrl_old[i], delay[i] = w.data.ctrl, w._ctrl_prev, w._delay_steps
         # Leg gains follow the ramped leg length (World._set_leg_gains): copy them every
         # period, they are small.

@@ -5,6 +5,9 @@ One :class:`World` is one MuJoCo model and data: two Diablos, the payload, a poo
 5-vector command or two body twists; ``state`` reads poses, wheel speeds and contacts.
 Disturbances (bumps, frictions, payload mass and size, leg heights) are model edits that
 keep the robots' state.
+
+``step`` is :func:`app.sim.batch.step_worlds` for a batch of one world: worlds that share
+a firmware batch (a training worker's) step together, the same as alone.
 """
 
 from __future__ import annotations
@@ -20,34 +23,58 @@ from app.limits import LIMITS, WORLD_RADIUS
 from app.model import dimensions as D
 from app.model import scene
 from app.model.scene import PayloadSpec
+from app.sim.batch import ACTION_LIMITS as ACTION_LIMITS  # re-exported, as DECIMATION
+from app.sim.batch import (
+    CONTROL_DT,
+    advance,
+    check_conversion,
+    planar_poses_of,
+    run_firmware,
+    twists_from_commands,
+    write_ctrl,
+)
+from app.sim.batch import DECIMATION as DECIMATION
 from app.sim.config import SimConfig, _check_friction, _float_list, resolve_height
 from app.sim.layout import QposLayout
-from app.sim.lowlevel import LowLevelConfig, RobotFirmware, leg_joint_targets, measured_leg_length
+from app.sim.lowlevel import (
+    FirmwareBatch,
+    LowLevelConfig,
+    RobotFirmware,
+    leg_joint_targets,
+    measured_leg_length,
+)
 from app.sim.spring import Spring, clamp_target
 from app.sim.state import Bump, StepInfo, WorldState, _quat_to_rpy
 
-CONTROL_DT = 0.02
-DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
-ACTION_LIMITS = np.array([0.5, 1.0, 0.5, 0.5, 1.0])  # v_e, w_e, v_fx, v_fy, w_f
 DROP_Z = 0.2
 ROBOTS = scene.ROBOTS
-_LIMITS = ACTION_LIMITS.tolist()
-_BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
-              int(mujoco.mjtWarning.mjWARN_BADQVEL)]
 
 
 class World:
-    """Two Diablos and a payload. Not thread-safe: one thread steps it."""
+    """Two Diablos and a payload. Not thread-safe: one thread steps it.
+
+    Its robots' firmware state lives in slots ``2 index`` and ``2 index + 1`` of
+    ``firmware`` (a batch shared with other worlds, see :mod:`app.sim.batch`), or of its own
+    batch of two. ``lowlevel`` (the firmware's parameters) takes effect at every reset.
+    """
 
     def __init__(self, config: SimConfig | None = None,
-                 lowlevel: LowLevelConfig | None = None):
+                 lowlevel: LowLevelConfig | None = None, *,
+                 firmware: FirmwareBatch | None = None, index: int = 0):
         self.config = (config or SimConfig()).validate()
         self.model = scene.build_model(self.config.payload_spec(), self.config.spacing)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         m = self.model
         self.lowlevel_config = lowlevel or LowLevelConfig()
-        self.firmware = [RobotFirmware(self.lowlevel_config, CONTROL_DT) for _ in ROBOTS]
+        if firmware is None:
+            firmware, index = FirmwareBatch(len(ROBOTS), CONTROL_DT), 0
+        if not 0 <= index < firmware.n // 2:
+            raise ValueError(f"index: world {index} has no slots in a firmware batch of "
+                             f"{firmware.n}")
+        self._fw, self._index = firmware, index
+        self._slots = slice(2 * index, 2 * index + 2)
+        self.firmware = [RobotFirmware(firmware, 2 * index + r) for r in range(len(ROBOTS))]
         self.layout = QposLayout.of(m)
         self._base_qadr = np.array(self.layout.base)  # x y z yaw roll
         self._leg_qadr = np.array(self.layout.legs)
@@ -66,16 +93,17 @@ class World:
         self._wheel_act = np.array([[m.actuator(f"{r}/wheel_{s}").id
                                      for s in ("left", "right")] for r in ROBOTS])
         self._leg_qadr_list = self._leg_qadr.tolist()
-        self._ctrl_list = [0.0] * m.nu
-        self._roll_qadr = (self._base_qadr + 4).tolist()
+        # qpos columns the batched code reads: (x, y, yaw) per robot, roll per robot, and
+        # (robot, side, hip/knee) of the legs.
+        self._pose_cols = self._base_qadr[:, None] + np.array([0, 1, 3])
+        self._roll_cols = self._base_qadr + 4
+        self._leg_cols = self._leg_qadr.reshape(2, 2, 2)
         self._act_list = [self._leg_act[r].tolist() + self._wheel_act[r].tolist()
                           for r in range(2)]
         self._bump_mocap = [m.body_mocapid[m.body(f"bump{i}").id] for i in range(scene.BUMP_POOL)]
         self.bumps: dict[int, Bump] = {}
         self._ctrl_prev = np.zeros(m.nu)
-        self._gain_target = [-1.0, -1.0]
-        self._twists = np.zeros((2, 2))
-        self._commanded = ((0.0, 0.0), (0.0, 0.0))  # (v_e, v_f), (w_e, w_f) before the ramp
+        self._commanded = np.zeros((2, 2))  # (v, w) per robot before the ramp
         self._dropped_lateral = 0.0
         self._state: WorldState | None = None
         self.spring: Spring | None = None  # the mouse spring, while a body is grabbed
@@ -105,18 +133,18 @@ class World:
         self.set_payload_friction(config.payload_friction)
         self.set_ground_friction(config.ground_friction)
         self.lowlevel_config.roll_levelling = config.roll_levelling
-        self._gain_target = [-1.0, -1.0]
+        self._fw.configure(self._slots, self.lowlevel_config)
         self._delay_steps = round(config.actuator_delay / scene.TIMESTEP)
 
         heights = [resolve_height(config.height)]
         heights.append(resolve_height(config.follower_height, "follower_height")
                        if config.follower_height is not None else heights[0])
-        for fw, h in zip(self.firmware, heights, strict=True):
-            fw.reset(h)
+        self._fw.reset(self._slots, heights)
         self._place_pair(config, heights)
-        self._write_ctrl((0.0, 0.0), (0.0, 0.0), set_prev=True)
+        worlds = [self]  # the firmware at rest: no previous targets for the delay
+        ctrl = run_firmware(worlds, d.qpos[None], np.zeros((1, 2, 2)), np.zeros(1))
+        write_ctrl(worlds, ctrl, set_prev=True)
         mujoco.mj_forward(m, d)
-        self._twists[:] = 0.0
         self._dropped_lateral = 0.0
         # Let the payload settle on the bars before time zero.
         mujoco.mj_step(m, d, nstep=10)
@@ -157,104 +185,50 @@ class World:
         w_f), clamped to the paper's limits; or give two body twists (v, w) directly.
         ``follower_conversion`` turns the command's follower part into its body twist: the
         SE(2) adjoint, or the paper node's formula (:func:`geometry.follower_command`)."""
-        lateral = self.apply_command(command, ego_twist=ego_twist,
-                                     follower_twist=follower_twist,
-                                     follower_conversion=follower_conversion)
-        err = self._advance()
-        self._state = None
-        (ve, vf), (we, wf) = self._commanded
-        return StepInfo((float(self._twists[0, 0]), float(self._twists[0, 1])),
-                        (float(self._twists[1, 0]), float(self._twists[1, 1])), lateral, err,
-                        ego_command=(ve, we), follower_command=(vf, wf))
+        worlds = [self]
+        ctrl = self._command(command, ego_twist, follower_twist, follower_conversion)
+        err = advance(worlds, ctrl)[0][0]
+        t, (ve, we), (vf, wf) = self._twists, *self._commanded.tolist()
+        return StepInfo((float(t[0, 0]), float(t[0, 1])), (float(t[1, 0]), float(t[1, 1])),
+                        self._dropped_lateral, err, ego_command=(ve, we),
+                        follower_command=(vf, wf))
 
     def apply_command(self, command=None, *, ego_twist=None, follower_twist=None,
                       follower_conversion: str = "adjoint") -> float:
         """:meth:`step` without the physics (app/sim/warp_backend.py steps that): the
         firmware writes ``data.ctrl``; returns the lateral velocity that was dropped."""
-        if follower_conversion not in geometry.FOLLOWER_CONVERSIONS:
-            raise ValueError(f"follower_conversion: expected one of "
-                             f"{', '.join(geometry.FOLLOWER_CONVERSIONS)}, "
-                             f"got {follower_conversion!r}")
+        write_ctrl([self], self._command(command, ego_twist, follower_twist, follower_conversion))
+        return self._dropped_lateral
+
+    def _command(self, command, ego_twist, follower_twist, conversion: str) -> np.ndarray:
+        """The checked arguments of :meth:`step` through the firmware: ``ctrl`` (1, nu)."""
+        check_conversion(conversion)
+        q = self.data.qpos[None]
         if command is not None:
             if ego_twist is not None or follower_twist is not None:
                 raise ValueError("command: give a 5-vector or body twists, not both")
-            cmd = _float_list(command, 5, "command")
-            cmd = [max(-lim, min(lim, c)) for c, lim in zip(cmd, _LIMITS, strict=True)]
-            q = self.data.qpos.tolist()  # plain floats: numpy scalar arithmetic is slower
-            e, f = self._base_qadr.tolist()
-            bvx, bw, lateral = geometry.follower_command(
-                follower_conversion, (q[e], q[e + 1], q[e + 3]),
-                (q[f], q[f + 1], q[f + 3]), cmd[2:])
-            v, w = (cmd[0], bvx), (cmd[1], bw)
-        else:
-            ev = self._twist_arg(ego_twist, "ego_twist")
-            fv = self._twist_arg(follower_twist, "follower_twist")
-            v, w = (ev[0], fv[0]), (ev[1], fv[1])
-            lateral = 0.0
-        self._dropped_lateral = lateral
-        self._commanded = (v, w)
-        self._write_ctrl(v, w)
-        if self.spring is not None:
-            self.spring.apply(self.model, self.data)
-        return lateral
+            cmd = np.array([_float_list(command, 5, "command")])
+            return run_firmware([self], q, *twists_from_commands(self, q, cmd, conversion))
+        ev = self._twist_arg(ego_twist, "ego_twist")
+        fv = self._twist_arg(follower_twist, "follower_twist")
+        return run_firmware([self], q, np.array([[ev, fv]]), np.zeros(1))
 
     @staticmethod
     def _twist_arg(value, name: str) -> list[float]:
         return [0.0, 0.0] if value is None else _float_list(value, 2, name)
 
-    def _write_ctrl(self, v, w, set_prev: bool = False) -> None:
-        """Run both robots' firmware and write the actuator targets (and leg gains)."""
-        d = self.data
-        q = d.qpos.tolist()  # plain floats for the firmware (numpy scalars cost ~3x per op)
-        if not set_prev:
-            self._ctrl_prev[:] = d.ctrl
-        ctrl = self._ctrl_list
-        for r in (0, 1):
-            fw = self.firmware[r]
-            a = self._act_list[r]  # hip_l, knee_l, hip_r, knee_r, wheel_l, wheel_r
-            ctrl[a[4]], ctrl[a[5]] = fw.wheel_speeds(v[r], w[r])
-            hl, kl, hr, kr = self._leg_qadr_list[r]
-            hip_l, hip_r = fw.legs(q[self._roll_qadr[r]], measured_leg_length(q[hl], q[kl]),
-                                   measured_leg_length(q[hr], q[kr]))
-            ctrl[a[0]], ctrl[a[1]], ctrl[a[2]], ctrl[a[3]] = hip_l, -2 * hip_l, hip_r, -2 * hip_r
-            # Gains follow the ramped leg length, not the new target: mid-height gains on a
-            # still-straight leg make it chatter and blow up.
-            if abs(fw.leg - self._gain_target[r]) > 0.002:
-                self._set_leg_gains(r, fw.leg, fw.gain_scale())
-        d.ctrl[:] = ctrl
-        self._twists[:] = ((self.firmware[0].v, self.firmware[0].w),
-                           (self.firmware[1].v, self.firmware[1].w))
-        if set_prev:
-            self._ctrl_prev[:] = d.ctrl
+    @property
+    def _twists(self) -> np.ndarray:
+        """(2, 2): the (v, w) per robot the firmware executes, after its ramp (a view)."""
+        return self._fw.twist[self._slots]
 
-    def _set_leg_gains(self, r: int, target: float, scale: float) -> None:
+    def _set_leg_gains(self, r: int, scale: float) -> None:
         """Gain scheduling on the leg target: the same vertical stiffness at every height."""
         m = self.model
-        self._gain_target[r] = target
         ids = self._act_list[r][:4]
         m.actuator_gainprm[ids, 0] = scene.LEG_KP * scale
         m.actuator_biasprm[ids, 1] = -scene.LEG_KP * scale
         m.actuator_biasprm[ids, 2] = -scene.LEG_KV * scale
-
-    def _advance(self) -> str | None:
-        m, d = self.model, self.data
-        t0 = d.time
-        k = self._delay_steps
-        if k:
-            new = d.ctrl.copy()
-            d.ctrl[:] = self._ctrl_prev
-            mujoco.mj_step(m, d, nstep=k)
-            d.ctrl[:] = new
-        if DECIMATION - k:
-            mujoco.mj_step(m, d, nstep=DECIMATION - k)
-        # MuJoCo resets the data itself on a bad state and counts a warning.
-        warn = d.warning.number
-        if (warn[_BAD_STATE[0]] or warn[_BAD_STATE[1]] or warn[_BAD_STATE[2]]
-                or not math.isfinite(float(d.qpos.sum()))):
-            msg = f"physics became unstable (NaN) near t={t0:.2f} s; the world was reset"
-            self.reset()
-            return msg
-        return None
 
     # ------------------------------------------------------------------------ reading
     @property
@@ -263,13 +237,7 @@ class World:
 
     def planar_poses(self) -> np.ndarray:
         """(3, 3): ego, follower, payload as (x, y, yaw); the fast path for controllers."""
-        q = self.data.qpos
-        e, f = self._base_qadr
-        a = self._payload_qadr
-        w, x, y, z = q[a + 3:a + 7]
-        pyaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        return np.array([[q[e], q[e + 1], q[e + 3]], [q[f], q[f + 1], q[f + 3]],
-                         [q[a], q[a + 1], pyaw]])
+        return planar_poses_of(self, self.data.qpos[None])[0]
 
     def state(self) -> WorldState:
         if self._state is not None:
@@ -284,8 +252,8 @@ class World:
         a = self._payload_qadr
         roll, pitch, yaw = _quat_to_rpy(q[a + 3:a + 7])
         payload = np.array([q[a], q[a + 1], q[a + 2], roll, pitch, yaw])
-        lengths = np.array([[measured_leg_length(q[hl], q[kl]), measured_leg_length(q[hr], q[kr])]
-                            for hl, kl, hr, kr in self._leg_qadr_list])
+        legs = q[self._leg_cols]
+        lengths = measured_leg_length(legs[..., 0], legs[..., 1])
         on = {r: False for r in ROBOTS}
         ground = False
         if d.ncon:
@@ -418,4 +386,3 @@ class World:
     def clear_bumps(self) -> None:
         for i in list(self.bumps):
             self.remove_bump(i)
-
