@@ -1,8 +1,9 @@
 """Stepping worlds together: the firmware of many worlds as one numpy computation.
 
-A training worker steps dozens of :class:`~app.sim.world.World` objects per control period;
-per world, the firmware's float arithmetic and the Python around ``mj_step`` cost about a
-third of the physics itself. Worlds built on one :class:`~app.sim.lowlevel.FirmwareBatch`
+A training worker steps dozens of :class:`~app.sim.world.World` objects per control period.
+Stepped one by one, each world's firmware arithmetic and the Python around ``mj_step`` cost
+about 60 us per period next to about 270 us of ``mj_step`` (this 2-core machine); batched,
+under 20 us. Worlds built on one :class:`~app.sim.lowlevel.FirmwareBatch`
 (consecutive slots: ``World(..., firmware=batch, index=i)``) run it here for all of them at
 once: one batched follower conversion and firmware step, then each world's ``ctrl`` and
 ``mj_step`` calls (with the actuator delay), then one read of every qpos. A World alone is a
@@ -27,6 +28,7 @@ if TYPE_CHECKING:
 CONTROL_DT = 0.02
 DECIMATION = round(CONTROL_DT / scene.TIMESTEP)
 ACTION_LIMITS = np.array([0.5, 1.0, 0.5, 0.5, 1.0])  # v_e, w_e, v_fx, v_fy, w_f
+_NEG_LIMITS = -ACTION_LIMITS
 _BAD_STATE = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
               int(mujoco.mjtWarning.mjWARN_BADQVEL)]
 
@@ -103,7 +105,7 @@ def twists_from_commands(w0: World, q: np.ndarray, commands: np.ndarray, convers
                          ) -> tuple[np.ndarray, np.ndarray]:
     """Both robots' body twists (n, robot, (v, w)) and the dropped lateral speeds (n,) from
     the policy's commands (n, 5), clamped to the paper's limits, at poses ``q`` (n, nq)."""
-    cmd = np.minimum(np.maximum(commands, -ACTION_LIMITS), ACTION_LIMITS)
+    cmd = np.minimum(np.maximum(commands, _NEG_LIMITS), ACTION_LIMITS)
     poses = q[:, w0._pose_cols]
     bvx, bw, lateral = geometry.follower_commands(conversion, poses[:, 0], poses[:, 1],
                                                   cmd[:, 2:])
@@ -125,11 +127,8 @@ def run_firmware(worlds: list[World], q: np.ndarray, twists: np.ndarray, lateral
     measured = measured_leg_length(legs[..., 0], legs[..., 1]).reshape(2 * n, 2)
     wheels, hips, regain = fw.step(slots, twists.reshape(2 * n, 2),
                                    q[:, w0._roll_cols].reshape(2 * n), measured)
-    ctrl = np.zeros((n, w0.model.nu))
-    hips = hips.reshape(n, 2, 2)
-    ctrl[:, w0._leg_act[:, 0::2]] = hips  # hip_l, hip_r; the knees: j2 = -2 j1
-    ctrl[:, w0._leg_act[:, 1::2]] = -2 * hips
-    ctrl[:, w0._wheel_act] = wheels.reshape(n, 2, 2)
+    # Per robot: hips, knees (j2 = -2 j1), wheels; then in actuator order.
+    ctrl = np.concatenate([hips, -2 * hips, wheels], axis=1).reshape(n, -1)[:, w0._ctrl_order]
     if np.count_nonzero(regain):
         slot = regain.nonzero()[0]
         for s, scale in zip(slot.tolist(), fw.gain_scale(slot + slots.start).tolist(),

@@ -34,9 +34,16 @@ _GAIN_REF = math.sin(D.hip_angle_for_leg(D.LEG_MID))
 _INV_2LINK = 1.0 / (2 * D.LINK)
 _LEVEL_SPAN = LEG_ABS_MAX - LEG_ABS_MIN
 _HALF_TRACK = 0.5 * D.TRACK_WIDTH
-_GAIN_TOLERANCE = 0.002  # m of ramped leg length before the gains are rescheduled
+_GAIN_TOLERANCE = np.array(0.002)  # m of ramped leg length before the gains are rescheduled
 _SIDES = np.array([0.5, -0.5])  # left and right share of the levelling difference
-_WHEEL_SIDES = np.array([-1.0, 1.0])  # left and right wheel: v -/+ half the track times w
+# The same constants as 0-d arrays for the batched step: numpy converts a Python float
+# operand on every call, which costs as much as the arithmetic on a few slots.
+_ZERO, _LEG_MIN, _LEG_MAX = np.array(0.0), np.array(LEG_ABS_MIN), np.array(LEG_ABS_MAX)
+_SPAN_LO, _SPAN_HI = np.array(-_LEVEL_SPAN), np.array(_LEVEL_SPAN)
+_BIAS_LO, _BIAS_HI = np.array(-0.02), np.array(0.02)  # m: the integral action's bound
+_COS_LO, _COS_HI = np.array(_COS_MIN), np.array(_COS_MAX)
+_INV_2LINK_A, _WHEEL_RADIUS = np.array(_INV_2LINK), np.array(D.WHEEL_RADIUS)
+_WHEEL_SIDES = np.array([-_HALF_TRACK, _HALF_TRACK])  # left, right wheel: v -/+ this * w
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -82,27 +89,31 @@ class FirmwareBatch:
         self.leg_target = np.full(n, D.LEG_MAX)  # what the user asked for
         self.leg = np.full(n, D.LEG_MAX)  # the ramped target the legs follow
         self.gain_leg = np.full(n, -1.0)  # the leg length the gains were scheduled for
-        # Parameters, per slot; products are taken here as the scalar code took them.
-        self._twist_limit = np.zeros((n, 2))
-        self._twist_step = np.zeros((n, 2))
+        # Parameters, per slot (bounds as (lower, upper) pairs: no negation per step).
+        self._twist_lo, self._twist_hi = np.zeros((n, 2)), np.zeros((n, 2))
+        self._dtwist_lo, self._dtwist_hi = np.zeros((n, 2)), np.zeros((n, 2))
         self._levelling = np.ones(n, dtype=bool)
+        self._all_levelling = True
         self._roll_filter = np.zeros(n)
         self._roll_deadband = np.zeros(n)
         self._roll_step = np.zeros(n)  # roll_gain * track width
-        self._leg_step = np.zeros(n)
-        self._leg_gain = np.zeros(n)
+        self._dleg_lo, self._dleg_hi = np.zeros(n), np.zeros(n)
+        self._leg_gain = np.zeros((n, 1))
         self.configure(slice(None), LowLevelConfig())
 
     def configure(self, slots: slice, config: LowLevelConfig) -> None:
         """Take ``config``'s parameters for ``slots`` (a World does at every reset)."""
         c, dt = config, self.dt
-        self._twist_limit[slots] = (c.max_forward, c.max_yaw_rate)
-        self._twist_step[slots] = (c.max_accel * dt, c.max_yaw_accel * dt)
+        limit = np.array([c.max_forward, c.max_yaw_rate])
+        step = np.array([c.max_accel * dt, c.max_yaw_accel * dt])
+        self._twist_lo[slots], self._twist_hi[slots] = -limit, limit
+        self._dtwist_lo[slots], self._dtwist_hi[slots] = -step, step
         self._levelling[slots] = bool(c.roll_levelling)
+        self._all_levelling = bool(self._levelling.all())
         self._roll_filter[slots] = c.roll_filter
         self._roll_deadband[slots] = c.roll_deadband
         self._roll_step[slots] = c.roll_gain * D.TRACK_WIDTH
-        self._leg_step[slots] = c.leg_rate * dt
+        self._dleg_lo[slots], self._dleg_hi[slots] = -c.leg_rate * dt, c.leg_rate * dt
         self._leg_gain[slots] = c.leg_integral_gain
 
     def reset(self, slots: slice, leg_target) -> None:
@@ -125,41 +136,43 @@ class FirmwareBatch:
         knees follow as j2 = -2 j1, and the slots whose joint gains must be rescheduled for
         the current ramped leg length: a bool (k,), see :meth:`gain_scale`)."""
         # Twist: ramp towards the clamped command, then differential-drive kinematics.
-        lim, dstep = self._twist_limit[slots], self._twist_step[slots]
         twist = self.twist[slots]
-        twist += _clamp(_clamp(twist_cmd, -lim, lim) - twist, -dstep, dstep)
-        half = _HALF_TRACK * twist[:, 1:]
-        wheels = (twist[:, :1] + _WHEEL_SIDES * half) / D.WHEEL_RADIUS
+        twist += _clamp(_clamp(twist_cmd, self._twist_lo[slots], self._twist_hi[slots]) - twist,
+                        self._dtwist_lo[slots], self._dtwist_hi[slots])
+        # (v - h, v + h) with h = half the track times w; (-h) * w is -(h * w) exactly.
+        wheels = (twist[:, :1] + _WHEEL_SIDES * twist[:, 1:]) / _WHEEL_RADIUS
 
         # Roll levelling: integral action on the filtered roll outside a deadband (small
         # roll is leg and contact noise, and integrating it makes a near-straight leg
         # chatter); without levelling the legs keep equal lengths.
-        levelling = self._levelling[slots]
+        levelling = None if self._all_levelling else self._levelling[slots]
         filt = self.roll[slots]
-        filt = np.where(levelling, filt + self._roll_filter[slots] * (roll - filt), filt)
+        new = filt + self._roll_filter[slots] * (roll - filt)
+        filt = new if levelling is None else np.where(levelling, new, filt)
         self.roll[slots] = filt
         excess = np.abs(filt) - self._roll_deadband[slots]
         level = self.level_diff[slots]
         stepped = _clamp(level - self._roll_step[slots] * np.tan(np.copysign(excess, filt)),
-                         -_LEVEL_SPAN, _LEVEL_SPAN)
-        level = np.where(levelling, np.where(excess > 0.0, stepped, level), 0.0)
+                         _SPAN_LO, _SPAN_HI)
+        level = np.where(excess > _ZERO, stepped, level)
+        if levelling is not None:
+            level = np.where(levelling, level, _ZERO)
         self.level_diff[slots] = level
 
         # Leg length: ramp the target, split the levelling over the two legs.
         leg = self.leg[slots]
-        dl = self._leg_step[slots]
-        leg += _clamp(self.leg_target[slots] - leg, -dl, dl)
+        leg += _clamp(self.leg_target[slots] - leg, self._dleg_lo[slots], self._dleg_hi[slots])
         lr = leg[:, None] + _SIDES * level[:, None]  # (left, right)
         # Keep both legs reachable, preserving the difference (the levelling) first.
-        shift = (np.maximum(0.0, np.maximum.reduce(lr, axis=1) - LEG_ABS_MAX)
-                 - np.maximum(0.0, LEG_ABS_MIN - np.minimum.reduce(lr, axis=1)))
-        lr = _clamp(lr - shift[:, None], LEG_ABS_MIN, LEG_ABS_MAX)
+        shift = (np.maximum(_ZERO, np.maximum.reduce(lr, axis=1) - _LEG_MAX)
+                 - np.maximum(_ZERO, _LEG_MIN - np.minimum.reduce(lr, axis=1)))
+        lr = _clamp(lr - shift[:, None], _LEG_MIN, _LEG_MAX)
         # Integral action with anti-windup: the command never goes past what the joint
         # limits allow (integrating into the hip limit at full height makes the leg bounce).
         bias = self.bias[slots]
-        bias[:] = _clamp(bias + self._leg_gain[slots, None] * (lr - measured),
-                         np.maximum(-0.02, LEG_ABS_MIN - lr), np.minimum(0.02, LEG_ABS_MAX - lr))
-        hips = np.arccos(_clamp((lr + bias) * _INV_2LINK, _COS_MIN, _COS_MAX))
+        bias[:] = _clamp(bias + self._leg_gain[slots] * (lr - measured),
+                         np.maximum(_BIAS_LO, _LEG_MIN - lr), np.minimum(_BIAS_HI, _LEG_MAX - lr))
+        hips = np.arccos(_clamp((lr + bias) * _INV_2LINK_A, _COS_LO, _COS_HI))
 
         # Gains follow the ramped leg length, not the new target: mid-height gains on a
         # still-straight leg make it chatter and blow up.

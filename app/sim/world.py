@@ -6,8 +6,8 @@ One :class:`World` is one MuJoCo model and data: two Diablos, the payload, a poo
 Disturbances (bumps, frictions, payload mass and size, leg heights) are model edits that
 keep the robots' state.
 
-``step`` is :func:`app.sim.batch.step_worlds` for a batch of one world: worlds that share
-a firmware batch (a training worker's) step together, the same as alone.
+``step`` runs the functions of :mod:`app.sim.batch` for a batch of one world; worlds that
+share a firmware batch (a training worker's) step together there, the same as alone.
 """
 
 from __future__ import annotations
@@ -92,7 +92,6 @@ class World:
                                    for j in ("hip", "knee")] for r in ROBOTS])
         self._wheel_act = np.array([[m.actuator(f"{r}/wheel_{s}").id
                                      for s in ("left", "right")] for r in ROBOTS])
-        self._leg_qadr_list = self._leg_qadr.tolist()
         # qpos columns the batched code reads: (x, y, yaw) per robot, roll per robot, and
         # (robot, side, hip/knee) of the legs.
         self._pose_cols = self._base_qadr[:, None] + np.array([0, 1, 3])
@@ -100,6 +99,13 @@ class World:
         self._leg_cols = self._leg_qadr.reshape(2, 2, 2)
         self._act_list = [self._leg_act[r].tolist() + self._wheel_act[r].tolist()
                           for r in range(2)]
+        # The firmware's targets per robot come as (hip_l, hip_r, knee_l, knee_r, wheel_l,
+        # wheel_r); this puts them in actuator order (app/sim/batch.py run_firmware).
+        block = np.concatenate([self._leg_act[:, 0::2], self._leg_act[:, 1::2],
+                                self._wheel_act], axis=1).ravel()
+        if sorted(block.tolist()) != list(range(m.nu)):
+            raise RuntimeError("the scene's actuators are not the robots' legs and wheels")
+        self._ctrl_order = np.argsort(block)
         self._bump_mocap = [m.body_mocapid[m.body(f"bump{i}").id] for i in range(scene.BUMP_POOL)]
         self.bumps: dict[int, Bump] = {}
         self._ctrl_prev = np.zeros(m.nu)
