@@ -10,8 +10,6 @@ so the follower's body command is ``V_f = Ad(T_EF)^-1 V_e = Ad(T_FE) V_e``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 TAU = 2.0 * np.pi
@@ -93,27 +91,10 @@ def integrate_body_twist(pose, twist, dt: float) -> np.ndarray:
     return compose(pose, np.stack([dx, dy, w], axis=-1))
 
 
-def follower_body_twist_scalar(ego, follower, rel) -> tuple[float, float, float]:
-    """:func:`follower_body_twist` for one pair of world poses, in plain floats.
-
-    ``ego`` and ``follower`` are world poses (x, y, yaw); ``rel`` the relative twist. This is
-    the simulation's per-step path, where numpy's per-call overhead would cost more than the
-    arithmetic; tests check it against the array version.
-    """
-    ex, ey, eyaw = ego
-    fx, fy, fyaw = follower
-    vx, vy, w = rel
-    # T_FE = T_F^-1 T_E: the ego's pose in the follower frame.
-    c, s = math.cos(fyaw), math.sin(fyaw)
-    dx, dy = ex - fx, ey - fy
-    px, py = c * dx + s * dy, -s * dx + c * dy
-    th = eyaw - fyaw
-    ct, st = math.cos(th), math.sin(th)
-    return ct * vx - st * vy + py * w, st * vx + ct * vy - px * w, w
-
-
 def paper_node_follower_speed(ego, follower, rel) -> float:
-    """The follower's forward speed as the paper's real-robot node computes it.
+    """The follower's forward speed as the paper's real-robot node computes it, for one pair
+    of world poses (x, y, yaw) and the node's (v_fx, v_fy, w_f); the formula is in
+    :func:`follower_commands`.
 
     Not the SE(2) adjoint: ``((v_fx + v_fy) - (B + D)) / (A + C)`` with d = yaw_e - yaw_f,
     A = cos d, C = sin(-d) and B, D the w_f terms of DESIGN.md ("The paper's real-robot
@@ -127,18 +108,7 @@ def paper_node_follower_speed(ego, follower, rel) -> float:
     40 deg at the drawing tool's 0.8 m (an error in v_fx + v_fy is multiplied by 7 there)
     and 45 deg at 0.72 m: the node cannot drive a tighter left turn at all.
     """
-    xe, ye, yaw_e = ego
-    xf, yf, yaw_f = follower
-    v_fx, v_fy, w_f = rel
-    d = yaw_e - yaw_f
-    a, c = math.cos(d), math.sin(-d)
-    ce, se = math.cos(yaw_e), math.sin(yaw_e)
-    b = w_f * (yf * ce + xe * se - ye * ce - xf * se)
-    dd = w_f * (xe * ce - xf * ce + ye * se - yf * se)
-    den = a + c
-    if abs(den) < 1e-6:
-        return 0.0
-    return ((v_fx + v_fy) - (b + dd)) / den
+    return follower_command("paper_node", ego, follower, rel)[0]
 
 
 FOLLOWER_CONVERSIONS = ("adjoint", "paper_node")
@@ -148,12 +118,12 @@ def follower_commands(conversion: str, ego: np.ndarray, follower: np.ndarray, re
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`follower_command` for a batch: world poses ``ego`` and ``follower`` (n, 3) and
     relative twists ``rel`` (n, 3) give the follower's (v, w) and the dropped lateral speed,
-    each (n,). The simulation's path (one call for all of a batch's worlds); the formulas
-    are the scalar functions', term for term, and tests compare the two."""
+    each (n,). ``adjoint``: the body twist Ad(T_EF)^-1 rel (:func:`follower_body_twist`, in
+    world poses); ``paper_node``: :func:`paper_node_follower_speed`."""
     ex, ey, eyaw = ego[:, 0], ego[:, 1], ego[:, 2]
     fx, fy, fyaw = follower[:, 0], follower[:, 1], follower[:, 2]
     vx, vy, w = rel[:, 0], rel[:, 1], rel[:, 2]
-    if conversion == "paper_node":  # paper_node_follower_speed
+    if conversion == "paper_node":
         d = eyaw - fyaw
         a, c = np.cos(d), np.sin(-d)
         ce, se = np.cos(eyaw), np.sin(eyaw)
@@ -163,7 +133,7 @@ def follower_commands(conversion: str, ego: np.ndarray, follower: np.ndarray, re
         ok = np.abs(den) >= 1e-6
         v = np.where(ok, ((vx + vy) - (b + dd)) / np.where(ok, den, 1.0), 0.0)
         return v, w.copy(), np.zeros(len(v))
-    # follower_body_twist_scalar: T_FE = T_F^-1 T_E, the ego's pose in the follower frame.
+    # T_FE = T_F^-1 T_E: the ego's pose in the follower frame.
     c, s = np.cos(fyaw), np.sin(fyaw)
     dx, dy = ex - fx, ey - fy
     px, py = c * dx + s * dy, -s * dx + c * dy
@@ -175,8 +145,8 @@ def follower_commands(conversion: str, ego: np.ndarray, follower: np.ndarray, re
 def follower_command(conversion: str, ego, follower, rel) -> tuple[float, float, float]:
     """The follower's executable body twist (v, w) and the lateral speed it cannot execute,
     from its twist relative to the ego: through the adjoint (ours) or the paper node's
-    formula (``paper_node``, which has no lateral part)."""
-    if conversion == "paper_node":
-        return paper_node_follower_speed(ego, follower, rel), rel[2], 0.0
-    vx, vy, w = follower_body_twist_scalar(ego, follower, rel)
-    return vx, w, vy
+    formula (``paper_node``, which has no lateral part). One pair of world poses; the
+    formulas are :func:`follower_commands`'."""
+    rows = (np.asarray(x, dtype=float).reshape(1, 3) for x in (ego, follower, rel))
+    v, w, lateral = follower_commands(conversion, *rows)
+    return float(v[0]), float(w[0]), float(lateral[0])

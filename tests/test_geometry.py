@@ -167,11 +167,11 @@ def test_follower_body_twist_and_relative_twist_are_inverses(t_ef, v):
 
 @SETTINGS
 @given(poses, poses, twists)
-def test_follower_body_twist_scalar_matches_array(ego, follower, rel):
-    scalar = G.follower_body_twist_scalar(tuple(ego), tuple(follower), tuple(rel))
-    assert all(isinstance(v, float) for v in scalar)
+def test_the_follower_conversion_in_world_poses_is_the_adjoint(ego, follower, rel):
+    v, w, lateral = G.follower_command("adjoint", tuple(ego), tuple(follower), tuple(rel))
+    assert all(isinstance(x, float) for x in (v, w, lateral))
     array = G.follower_body_twist(G.relative(ego, follower), rel)
-    np.testing.assert_allclose(scalar, array, atol=1e-9)
+    np.testing.assert_allclose([v, lateral, w], array, atol=1e-9)
 
 
 @SETTINGS
