@@ -43,10 +43,13 @@ LAYOUT_LIMITS = {
         "Second, the node's follower formula ((v_fx + v_fy) - (B + D)) / (cos d - sin d) is "
         "singular at d = yaw_e - yaw_f = 45 deg, and a left turn of radius R holds d = "
         "2 asin(0.275 / R): 40 deg at the app's 0.8 m minimum radius, where any error in the "
-        "policy's v_fx + v_fy is multiplied by 7 in the follower's speed (the robot distance "
-        "then leaves its limits, which ends most of this layout's left U-turns at 0.8 m), and "
-        "45 deg at 0.72 m, tighter than which the node cannot drive a left turn at all. Right "
-        "turns move d away from the singularity."),
+        "policy's v_fx + v_fy is multiplied by 7 in the follower's speed, and 45 deg at "
+        "0.72 m, tighter than which the node cannot drive a left turn at all. Right turns move "
+        "d away from the singularity. (The earlier paper policies' left U-turn failures were "
+        "not this: the seed-0 policy failed at d = 3-17 deg, turning the ego hard left and the "
+        "follower right; the node's outputs do not mirror, so nothing tied its left turns to "
+        "its right ones. A mirror-symmetric actor with --follower-action speed completes most "
+        "left 0.8 m U-turns; the ones it still fails are at full height, near 40 deg.)"),
 }
 
 
@@ -149,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=str(ROOT / "policies"), help="folder to ship into")
     p.add_argument("--skip-table", action="store_true")
     p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
+    p.add_argument("--test", help="JSON lines from app.rl.validate --test: the figures of a "
+                                  "set never selected on (for the card)")
     p.add_argument("--selection", default="", help="how the checkpoint was chosen")
     p.add_argument("--command", default="", help="the training command (for the card)")
     p.add_argument("--previous", help="the run this one resumed (its curve comes first)")
@@ -180,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
                     "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
         results = json.loads((out / "table_policy.json").read_text())["results"]
     card = build_card(lay, config, rows, iteration, args, validation, results)
+    if args.test:
+        card["test"] = read_validation(Path(args.test), args.export)
     (out / "policy.json").write_text(json.dumps(card, indent=1))
     print(f"shipped {export} -> {out}", file=sys.stderr)
     return 0
