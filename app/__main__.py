@@ -72,7 +72,7 @@ HANDLERS = {
     "serve": _serve,
     "eval": _lazy("app.evaluate", "eval_main"),
     "table": _lazy("app.evaluate", "table_main"),
-    "train": _lazy("app.rl.train", "main"),
+    "train": _lazy("app.rl.train_cli", "main"),
     "export": _lazy("app.session.export", "main"),
     "drive": _lazy("app.ros.drive", "main"),
     "bench": _bench,

@@ -1,0 +1,114 @@
+"""``python -m app train``'s command line: flags -> :class:`~app.rl.train.TrainConfig`, with
+one-line errors for bad flags, then :func:`~app.rl.train.train`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from app.layouts import LAYOUTS, mirror
+from app.paths import straight
+from app.rl import train as T
+from app.rl.env import EnvConfig
+from app.rl.imitation import ImitationConfig
+from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
+from app.task import FOLLOWER_ACTIONS, REWARDS
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m app train", description=T.__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
+    p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
+    p.add_argument("--workers", type=int, default=EnvConfig.num_workers)
+    p.add_argument("--backend", choices=("mujoco", "warp"), default=EnvConfig.backend,
+                   help="physics engine: C MuJoCo, or MuJoCo Warp (pip install -e '.[gpu]')")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
+                   help="the actor's inputs: the paper node's 17, or 'preview' (26)")
+    p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
+    p.add_argument("--paths", choices=("routes", "straight"), default="routes",
+                   help="training paths: generated routes (default), or a straight line (the "
+                        "sanity task: PPO must solve it in minutes)")
+    p.add_argument("--follower-action", choices=FOLLOWER_ACTIONS, default="relative",
+                   help="the policy's follower output: its twist relative to the ego (the "
+                        "node's v_fx, v_fy, w_f), or its forward speed, mapped to the node's "
+                        "outputs inside the exported network (paper layout; well-conditioned "
+                        "in tight left turns, where the node's formula nears its singularity)")
+    p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
+    p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
+    p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
+    p.add_argument("--resume", help="checkpoint (.pt) to continue from")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--warm-start", action="store_true",
+                   help="behaviour-clone the reactive teacher before PPO (app/rl/imitation.py)")
+    p.add_argument("--demo-steps", type=int, default=ImitationConfig.steps,
+                   help="control steps per worker of teacher demonstrations")
+    p.add_argument("--critic-warmup", type=int, default=30,
+                   help="PPO iterations with the actor frozen after a warm start")
+    p.add_argument("--learning-rate", type=float, default=PPOConfig.learning_rate)
+    p.add_argument("--schedule", choices=("adaptive", "fixed"), default=PPOConfig.schedule)
+    p.add_argument("--entropy", type=float, default=PPOConfig.entropy_coef)
+    p.add_argument("--std-scale", type=float, default=1.0,
+                   help="scale the initial action std (e.g. 0.5 to fine-tune a warm start)")
+    p.add_argument("--std-final", type=float, default=None,
+                   help="anneal the action std (not learned) linearly to this fraction of its "
+                        "initial value over the run (default: rsl-rl learns the std)")
+    p.add_argument("--symmetric", action="store_true",
+                   help="a mirror-symmetric actor: left turns answered as mirrored right ones "
+                        "(preview layout, or paper with --follower-action speed)")
+    p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop after this much wall time (checkpoint and export as at the end)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    straight_task = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
+                     "heading_offset": 0.05} if args.paths == "straight" else {}
+    return TrainConfig(
+        iterations=args.iterations, seed=args.seed,
+        env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
+                      layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
+                      action_noise=args.action_noise, backend=args.backend,
+                      follower_action=args.follower_action, **straight_task),
+        ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
+                      entropy_coef=args.entropy, save_interval=args.save_interval,
+                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std),
+                      std_final=args.std_final, symmetric=args.symmetric),
+        warm_start=args.warm_start,
+        imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
+                                  envs_per_worker=max(1, args.num_envs // args.workers)),
+        critic_warmup=args.critic_warmup if args.warm_start else 0,
+        max_minutes=args.max_minutes)
+
+
+def main(argv: list[str]) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    for flag in ("iterations", "num_envs", "workers", "save_interval"):
+        if getattr(args, flag) < 1:
+            p.error(f"--{flag.replace('_', '-')}: must be >= 1")
+    if args.seed < 0:
+        p.error("--seed: must be >= 0")
+    if args.follower_action == "speed" and args.layout != "paper":
+        p.error("--follower-action speed: for the paper layout (its node's formula) only")
+    if args.symmetric:
+        try:
+            mirror(args.layout, args.follower_action)
+        except ValueError as exc:
+            p.error(f"--symmetric: {exc}")
+    if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
+        p.error("--std-final: must be in (0, 1]")
+    resume = Path(args.resume) if args.resume else None
+    if resume is not None and not resume.is_file():
+        p.error(f"--resume: no checkpoint at {resume}")
+    log_dir = Path(args.log_dir or ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S"))
+    config = config_from_args(args)
+    if resume is not None and (why := resume_mismatch(resume, config)):
+        p.error(f"--resume: {why}")
+    summary = train(config, log_dir, resume, progress=not args.no_progress)
+    print(json.dumps(summary))
+    return 0
