@@ -89,7 +89,7 @@ def node_action_from_follower_speed(action, obs) -> np.ndarray:
     network, so the node is unchanged) sets v_fx = v_fy = ((cos d - sin d) v_f +
     w_f (y_fe - x_fe)) / 2, which the node turns back into v_f exactly.
     """
-    a = np.asarray(action, dtype=float)
+    a = sanitize_action(action)  # the node clips w_f; the map must use the clipped one
     o = np.asarray(obs, dtype=float)
     d = o[..., _D]
     half = 0.5 * (a[..., 2] * (np.cos(d) - np.sin(d)) + a[..., 4] * (o[..., _YFE] - o[..., _XFE]))

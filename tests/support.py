@@ -29,6 +29,14 @@ def wait_for(cond: Callable[[], Any], timeout: float = 60.0, what: str = "condit
         time.sleep(poll)
 
 
+def wait_for_gui(client, app, what: str = "its GUI") -> None:
+    """Wait until a ProbeClient has the whole panel: a GUI arrives as many messages, and the
+    Disturb tab's last form (and, with a sessions folder, the Sessions tab) is built last."""
+    wait_for(lambda: client.has("Apply payload") and (app.sessions_dir is None
+                                                       or client.has("Session")),
+             what=f"{what} (up to its last tab)")
+
+
 class FakeClock:
     """A monotonic clock that moves only when told: :meth:`advance` (the test) or
     :meth:`sleep` (the code under test, which then never really sleeps). Call it like

@@ -19,7 +19,7 @@ from app.sim.world import World
 from app.ui.actions import UserError
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
-from tests.support import FakeClock, advance_runner, run_until, wait_for
+from tests.support import FakeClock, advance_runner, run_until, wait_for, wait_for_gui
 from tests.test_ui import ROOT
 
 STOP = np.zeros(5)
@@ -43,7 +43,7 @@ def join(app) -> tuple[ProbeClient, int]:
     c = ProbeClient(app.ws_url())
     cid = wait_for(lambda: [i for i in app.panels if i not in before], what="the client")[0]
     wait_for(lambda: app.panels[cid]._owner_state is not None, what="its panel")
-    wait_for(lambda: len(c.widgets) > 50, what="its GUI")
+    wait_for_gui(c, app)
     return c, cid
 
 

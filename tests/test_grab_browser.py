@@ -13,7 +13,7 @@ import playwright.sync_api as playwright_api
 import pytest
 
 from app.ui.wsclient import ProbeClient
-from tests.support import FakeClock, advance_runner
+from tests.support import FakeClock, advance_runner, wait_for_gui
 from tests.support import wait_for as shared_wait_for
 from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, straight_app, to_pixel
 
@@ -91,7 +91,7 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
 
             # 2. Another client takes control and replays the session: the banner shows.
             other = ProbeClient(app.ws_url())
-            wait_for(lambda: len(other.widgets) > 50, what="the other client's GUI")
+            wait_for_gui(other, app, "the other client's GUI")
             other.click("Take control")
             wait_for(lambda: app.lock.owner != a_id, what="the take-over")
             other.set_value("Session", session, "GuiDropdownMessage")

@@ -20,7 +20,7 @@ from app.paths import TrackedPath, save_path, straight
 from app.ui.scene import HANDLE_HEIGHT
 from app.ui.server import App
 from app.ui.wsclient import ProbeClient
-from tests.support import wait_for
+from tests.support import wait_for, wait_for_gui
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -115,7 +115,7 @@ def test_handover_while_dragging_and_while_replaying(app):
             # 2. Another client takes control: the drive ends within the timeout.
             other = ProbeClient(app.ws_url())
             b_id = wait_for(lambda: [c for c in app.panels if c != a_id], what="client B")[0]
-            wait_for(lambda: len(other.widgets) > 50, what="B's GUI")
+            wait_for_gui(other, app, "B's GUI")
             other.click("Take control")
             wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=60,
                      what="the drive to end at the take-over")

@@ -21,7 +21,7 @@ from app.rl.train import (
     run_progress,
     set_action_std,
 )
-from app.task import OBS_DIM
+from app.task import ACTION_LIMITS, OBS_DIM
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies"
@@ -260,17 +260,22 @@ def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
         d = obs[14]
         if abs(np.cos(d) - np.sin(d)) < 0.05:  # the node's singularity: nothing to invert
             continue
-        own = rng.uniform(-0.5, 0.5, 5)
-        node = node_action_from_follower_speed(own, obs)
+        # Raw outputs, often beyond the limits: the node clips them, so the map must too
+        # (an unclipped w_f of 1.3 once sent the follower at 10 m/s in a left turn).
+        raw = rng.uniform(-1.6, 1.6, 5) * ACTION_LIMITS
+        own = np.clip(raw, -ACTION_LIMITS, ACTION_LIMITS)
+        node = node_action_from_follower_speed(raw, obs)
         assert node[2] == node[3] and node[4] == own[4] and np.all(node[:2] == own[:2])
+        if abs(node[2]) >= ACTION_LIMITS[2]:  # v_fx, v_fy themselves clipped: not invertible
+            continue
         v_f = paper_node_follower_speed(tuple(ego), tuple(fol), (node[2], node[3], node[4]))
         assert v_f == pytest.approx(own[2], abs=1e-9)
         # The exported head (torch), with a policy that outputs ``own`` whatever it reads:
-        head = FollowerSpeedHead(_Constant(own))
+        head = FollowerSpeedHead(_Constant(raw))
         t = head(torch.as_tensor(obs[None], dtype=torch.float64))[0].numpy()
         assert np.allclose(t, node, atol=1e-12)
         checked += 1
-    assert checked > 200
+    assert checked > 150
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
          "--workers", "1", "--follower-action", "speed", "--log-dir", str(tmp_path),

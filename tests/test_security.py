@@ -20,7 +20,7 @@ from app.ui.access import Access, AccessConfig
 from app.ui.server import App
 from app.ui.text import md, plain
 from app.ui.wsclient import ProbeClient
-from tests.support import wait_for
+from tests.support import wait_for, wait_for_gui
 
 EVIL_NAME = """<iframe srcdoc="<script>top.document.title='PWNED'<&#47;script>">.csv"""
 GOOD_CSV = b"x,y\n0,0\n1,0\n2,0.1\n3,0.1\n"
@@ -50,18 +50,8 @@ def join(app: App, token: str | None = None, **kw) -> tuple[ProbeClient, int]:
     c = ProbeClient(app.ws_url(token), **kw)
     cid = next(iter(wait_for(lambda: set(app.panels) - before, what="its panel")))
     wait_for(lambda: app.panels[cid]._owner_state is not None, what="its first sync")
-    wait_for(lambda: _has(c, "Apply payload") and (app.sessions_dir is None
-                                                   or _has(c, "Session")),
-             what="its GUI (up to its last tab)")
+    wait_for_gui(c, app)
     return c, cid
-
-
-def _has(c: ProbeClient, label: str) -> bool:
-    try:
-        c.find(label)
-    except KeyError:
-        return False
-    return True
 
 
 def leave(app: App, *clients: ProbeClient) -> None:

@@ -152,9 +152,14 @@ def test_browser_walkthrough(app):
             wait_for(lambda: cam.update_timestamp > t_set and abs(cam.position[2] - 7.0) < 1e-3
                      and abs(cam.look_at[0] - 2.0) < 1e-3,
                      what="the browser to report the top-down camera")
+            # The browser reports its canvas size with the camera, which may lag a layout
+            # change (the tab switch): wait until it matches what the page shows.
+            canvas = page.locator(CANVAS)
+            wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2
+                     and abs(canvas.bounding_box()["height"] - cam.image_height) < 2,
+                     what="the camera to report the canvas size")
             rendered(page)
-            box = page.locator(CANVAS).bounding_box()
-            assert abs(box["width"] - cam.image_width) < 2, (box, cam.image_width)
+            box = canvas.bounding_box()
             # A gentle zigzag in the part of the canvas that no panel covers (the GUI floats
             # at the right).
             fractions = [(0.06, 0.51), (0.22, 0.49), (0.38, 0.51), (0.54, 0.49)]

@@ -15,6 +15,8 @@ import torch
 from rsl_rl.models import MLPModel
 from torch import nn
 
+from app.task import ACTION_LIMITS
+
 
 class FixedScaling(nn.Module):
     """``(x - offset) / scale`` with constant buffers (saved, exported, never updated)."""
@@ -84,9 +86,14 @@ class FollowerSpeedHead(nn.Module):
     def __init__(self, policy: nn.Module) -> None:
         super().__init__()
         self.policy = policy
+        self.register_buffer("limits", torch.as_tensor(ACTION_LIMITS, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        a = self.policy(obs)
+        # Clipped first, as training clips before the map: the node clips w_f to +/-1 after,
+        # and a raw w_f beyond it here would put its excess into v_fx + v_fy, which the node
+        # divides by cos d - sin d (near zero in a left turn): metres per second of error.
+        lim = self.limits.to(obs.dtype)
+        a = torch.maximum(torch.minimum(self.policy(obs), lim), -lim)
         d = obs[:, 14]
         half = 0.5 * (a[:, 2] * (torch.cos(d) - torch.sin(d)) + a[:, 4] * (obs[:, 16] - obs[:, 15]))
         return torch.stack([a[:, 0], a[:, 1], half, half, a[:, 4]], dim=1)

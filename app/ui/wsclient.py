@@ -216,6 +216,14 @@ class ProbeClient:
                     return uuid
         raise KeyError(f"no widget {label!r}")
 
+    def has(self, label: str, kind: str | None = None) -> bool:
+        """Whether a widget labelled ``label`` has arrived (a GUI comes in many messages)."""
+        try:
+            self.find(label, kind)
+        except KeyError:
+            return False
+        return True
+
     def texts(self) -> list[str]:
         """The content of every Markdown widget."""
         with self._lock:
