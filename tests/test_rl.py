@@ -286,6 +286,22 @@ def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
     module = torch.jit.load(str(tmp_path / "policy.pt"))
     out = module(torch.as_tensor(np.asarray(LAYOUTS["paper"].offset)[None], dtype=torch.float32))
     assert out.shape == (1, 5) and out[0, 2] == out[0, 3]  # v_fx = v_fy: the map's output
+    # A checkpoint exported again (after a fix to the export) is the same network and head.
+    again = tmp_path / "again"
+    proc = subprocess.run([sys.executable, "-m", "app.rl.policy_export",
+                           str(tmp_path / "final.pt"), "--out", str(again)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((again / "layout.json").read_text()) == \
+        json.loads((tmp_path / "layout.json").read_text())
+    x = torch.as_tensor(np.random.default_rng(4).normal(0, 0.3, (50, OBS_DIM))
+                        + np.asarray(LAYOUTS["paper"].offset), dtype=torch.float32)
+    assert torch.equal(torch.jit.load(str(again / "policy.pt"))(x), module(x))
+    _assert_onnx_matches_torch(again / "policy.pt", again / "policy.onnx", n=50)
+    bad = subprocess.run([sys.executable, "-m", "app.rl.policy_export",
+                          str(tmp_path / "layout.json"), "--out", str(tmp_path / "no")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
     bad = subprocess.run([sys.executable, "-m", "app", "train", "--layout", "preview",
                           "--follower-action", "speed"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)

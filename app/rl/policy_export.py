@@ -49,3 +49,62 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
         policy.train()
+
+
+def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
+    """Export a training checkpoint (``model_N.pt``, ``policies/checkpoint.pt``) again with
+    this code's :func:`export`: the network, layout and follower action come from the config
+    saved in it. Returns that config."""
+    from app.rl.env import VecPathEnv
+    from app.rl.train import RslVecEnv, TrainConfig, build_algorithm
+
+    try:
+        saved = torch.load(str(checkpoint), weights_only=False, map_location="cpu")
+    except OSError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise ValueError(f"{checkpoint}: not a training checkpoint ({type(exc).__name__})"
+                         ) from None
+    if not isinstance(saved, dict) or "config" not in saved:
+        raise ValueError(f"{checkpoint}: not a training checkpoint (no saved config)")
+    c = saved["config"]
+    config = TrainConfig()
+    config.env.layout = c["env"]["layout"]
+    config.env.follower_action = c["env"].get("follower_action", "relative")
+    config.ppo.symmetric = c["ppo"].get("symmetric", False)
+    for key in ("hidden_dims", "activation", "init_std", "output_bias"):
+        if key in c["ppo"]:
+            setattr(config.ppo, key, tuple(c["ppo"][key]) if isinstance(c["ppo"][key], list)
+                    else c["ppo"][key])
+    config.env.num_envs, config.env.num_workers = 1, 1  # only the shapes are needed
+    env = VecPathEnv(config.env)
+    try:
+        alg = build_algorithm(RslVecEnv(env, config.env.time_limit), config)
+        alg.load(saved, None, True)
+        export(alg, out_dir, config.env.layout, config.env.follower_action)
+    finally:
+        env.close()
+    return c
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(
+        prog="python -m app.rl.policy_export",
+        description="export a training checkpoint again (policy.pt, policy.onnx, layout.json)")
+    p.add_argument("checkpoint", help="model_N.pt of a run, or a shipped checkpoint.pt")
+    p.add_argument("--out", required=True, help="folder to write the export into")
+    args = p.parse_args(argv)
+    try:
+        export_checkpoint(Path(args.checkpoint), Path(args.out))
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"exported {args.checkpoint} -> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -45,11 +45,13 @@ LAYOUT_LIMITS = {
         "2 asin(0.275 / R): 40 deg at the app's 0.8 m minimum radius, where any error in the "
         "policy's v_fx + v_fy is multiplied by 7 in the follower's speed, and 45 deg at "
         "0.72 m, tighter than which the node cannot drive a left turn at all. Right turns move "
-        "d away from the singularity. (The earlier paper policies' left U-turn failures were "
-        "not this: the seed-0 policy failed at d = 3-17 deg, turning the ego hard left and the "
-        "follower right; the node's outputs do not mirror, so nothing tied its left turns to "
-        "its right ones. A mirror-symmetric actor with --follower-action speed completes most "
-        "left 0.8 m U-turns; the ones it still fails are at full height, near 40 deg.)"),
+        "d away from the singularity. (The left U-turn failures by robot distance in "
+        "earlier cards were not the policy: the exported speed head mapped the network's "
+        "raw outputs, before the node's clip, while training mapped the clipped ones. A raw "
+        "w_f of 1.3 put its excess into v_fx + v_fy, which the node then divides by "
+        "cos d - sin d: the follower was sent at 5-10 m/s at d = 44 deg, and a raw v_f of "
+        "0.53 on straights let the robots close up to 0.52 m. The head now clips first, "
+        "and a test drives it with outputs beyond the limits.)"),
 }
 
 
