@@ -159,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--selection", default="", help="how the checkpoint was chosen")
     p.add_argument("--command", default="", help="the training command (for the card)")
     p.add_argument("--previous", help="the run this one resumed (its curve comes first)")
+    p.add_argument("--seeds", default="",
+                   help="what other seeds of the same recipe gave (for the card)")
     args = p.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
     export = run / args.export
@@ -189,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     card = build_card(lay, config, rows, iteration, args, validation, results)
     if args.test:
         card["test"] = read_validation(Path(args.test), args.export)
+    if args.seeds:
+        card["seeds"] = args.seeds
     (out / "policy.json").write_text(json.dumps(card, indent=1))
     print(f"shipped {export} -> {out}", file=sys.stderr)
     return 0
