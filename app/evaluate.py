@@ -115,11 +115,24 @@ def _height(value: str) -> str | float:
 
 def _parser(prog: str, description: str) -> Parser:
     p = Parser(prog=prog, description=description)
-    p.add_argument("--controller", choices=CONTROLLERS, default="baseline")
+    p.add_argument("--controller", choices=CONTROLLERS,
+                   help="default: policy with --policy, else baseline")
     p.add_argument("--policy", help="policy file (.pt), default policies/policy.pt")
     p.add_argument("--seed", type=seed_type, default=0, help="0..4294967295")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     return p
+
+
+def controller_choice(args: argparse.Namespace) -> str:
+    """The controller flags resolved: ``--policy FILE`` alone means the policy (running the
+    baseline beside a named policy file would report the wrong controller's figures), and
+    ``--policy`` with another controller is an error."""
+    if args.controller is None:
+        return "policy" if args.policy else "baseline"
+    if args.policy and args.controller != "policy":
+        raise CliError(f"--policy {args.policy} is for --controller policy, not "
+                       f"--controller {args.controller}")
+    return args.controller
 
 
 def record_format(name: str) -> str | None:
@@ -148,6 +161,7 @@ def eval_main(argv: list[str]) -> int:
                                     "NAME.bag, NAME.csv (exported when the run ends)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
+    args.controller = controller_choice(args)
     # Every flag is checked before anything is created.
     try:
         path = check_user_path(TrackedPath.from_file(args.path), world=False)
@@ -244,6 +258,7 @@ def table_main(argv: list[str]) -> int:
     p.add_argument("--out", help="JSON results file (default table_<controller>.json)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    args.controller = controller_choice(args)
     out = Path(args.out or f"table_{args.controller}.json")
     check_output(out, force=args.force, what="--out")
     runs = table_runs()

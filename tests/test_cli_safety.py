@@ -272,6 +272,22 @@ def test_policies_that_misbehave_give_one_line_naming_the_file(tmp_path, capsys,
     assert "boom later" in errors["raises_later.pt"] and "finite" in errors["nan_later.pt"]
 
 
+def test_a_policy_file_picks_the_policy_controller(capsys, straight):
+    """``eval --policy FILE`` runs that policy (not the default baseline beside it); naming
+    another controller with it is a one-line error."""
+    policy = str(ROOT / "policies" / "policy.pt")
+    rc, out, err = run(["eval", "--path", str(straight), "--policy", policy, "--json"], capsys)
+    assert rc == 0, err
+    assert json.loads(out)["controller"] == "policy"
+    rc, out, err = run(["eval", "--path", str(straight), "--controller", "baseline",
+                        "--policy", policy], capsys)
+    assert rc == 2 and out == ""
+    one_line_error(err, "--policy", "--controller baseline")
+    rc, out, err = run(["table", "--controller", "reactive", "--policy", policy], capsys)
+    assert rc == 2 and out == ""
+    one_line_error(err, "--policy", "--controller reactive")
+
+
 @pytest.mark.parametrize("argv, words", [
     (["eval", "--payload", "S9", "--path", "STRAIGHT"], ["--payload", "S9"]),
     (["eval"], ["--path"]),
