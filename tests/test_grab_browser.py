@@ -67,18 +67,33 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
                      what="the camera to report the canvas size")
             page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
                           "requestAnimationFrame(r)))")  # drawn from the new camera
-            box = canvas.bounding_box()
             views = app.scene.bodies
             torso = views.model.geom("ego/base_link_body_visual").id
-            u0, v0 = to_pixel(cam, views.data.geom_xpos[torso])
 
             # 1. Ctrl-drag the ego forward (screen right is +x, its heading) and hold.
-            page.mouse.move(box["x"] + u0, box["y"] + v0)
-            page.keyboard.down("Control")
-            page.mouse.down()
-            page.mouse.move(box["x"] + u0 + 160, box["y"] + v0, steps=8)
-            wait_for(lambda: runner.snapshot.push is not None
-                     and runner.snapshot.push.target[0] > e0[0] + 0.2, what="the grab")
+            def grabbed() -> bool:
+                push = runner.snapshot.push
+                return push is not None and push.target[0] > e0[0] + 0.2
+
+            for attempt in range(3):
+                # The browser hit-tests the drawn meshes at mouse-down: on a busy machine
+                # the first gesture can come before the robot's mesh is drawn there, and
+                # then no drag starts at all. Each try measures the canvas again.
+                box = canvas.bounding_box()
+                u0, v0 = to_pixel(cam, views.data.geom_xpos[torso])
+                page.mouse.move(box["x"] + u0, box["y"] + v0)
+                page.keyboard.down("Control")
+                page.mouse.down()
+                page.mouse.move(box["x"] + u0 + 160, box["y"] + v0, steps=8)
+                try:
+                    wait_for(grabbed, timeout=30.0 if attempt < 2 else 90.0, what="the grab")
+                    break
+                except AssertionError:
+                    if attempt == 2:
+                        raise
+                    page.mouse.up()
+                    page.keyboard.up("Control")
+                    wait_for(lambda: runner.snapshot.push is None, what="no grab left")
             assert runner.snapshot.push.body == "ego" and app.holdings.spring_holder == a_id
             advance_runner(runner, clock, 2.0)
             assert runner.world.state().ego[0] - e0[0] > 0.03  # pulled forward
