@@ -15,7 +15,7 @@ import pytest
 from app.ui.wsclient import ProbeClient
 from tests.support import FakeClock, advance_runner, wait_for_gui
 from tests.support import wait_for as shared_wait_for
-from tests.test_handover_browser import ARGS, CANVAS, CHROMIUM, straight_app, to_pixel
+from tests.test_handover_browser import ARGS, CHROMIUM, canvas_box, straight_app, to_pixel
 
 
 def wait_for(cond, timeout: float = 90.0, what: str = "condition"):
@@ -62,9 +62,7 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             wait_for(lambda: cam.update_timestamp > t_set
                      and abs(cam.position[1] - (e0[1] - 2.2)) < 1e-3
                      and abs(cam.position[2] - 1.0) < 1e-3, what="the browser's camera")
-            canvas = page.locator(CANVAS)
-            wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2,
-                     what="the camera to report the canvas size")
+            canvas_box(page, cam)
             page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
                           "requestAnimationFrame(r)))")  # drawn from the new camera
             views = app.scene.bodies
@@ -79,12 +77,11 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
                 # The browser hit-tests the drawn meshes at mouse-down: on a busy machine
                 # the first gesture can come before the robot's mesh is drawn there, and
                 # then no drag starts at all. Each try measures the canvas again.
-                box = canvas.bounding_box()
-                u0, v0 = to_pixel(cam, views.data.geom_xpos[torso])
-                page.mouse.move(box["x"] + u0, box["y"] + v0)
+                x0, y0 = to_pixel(cam, canvas_box(page, cam), views.data.geom_xpos[torso])
+                page.mouse.move(x0, y0)
                 page.keyboard.down("Control")
                 page.mouse.down()
-                page.mouse.move(box["x"] + u0 + 160, box["y"] + v0, steps=8)
+                page.mouse.move(x0 + 160, y0, steps=8)
                 try:
                     wait_for(grabbed, timeout=30.0 if attempt < 2 else 90.0, what="the grab")
                     break

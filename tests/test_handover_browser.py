@@ -33,15 +33,35 @@ if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` instal
                 pytrace=False)
 
 
-def to_pixel(cam, p) -> tuple[float, float]:
-    """Where world point ``p`` appears on the canvas of the client whose camera is ``cam``
-    (OpenCV convention: +z forward, +x right, +y down; fov is vertical)."""
+def canvas_box(page, cam) -> dict:
+    """The canvas's box on the page, once the camera's report has caught up with the layout.
+
+    viser reports the canvas's drawing buffer (``image_width``/``image_height``): the page
+    box times its adaptive pixel ratio, 1 normally and down to 0.75 while frames are slow (a
+    busy machine, software WebGL). So the report and the page agree in shape, not always in
+    size; page points come from fractions of the reported image (:func:`to_pixel`)."""
+    canvas = page.locator(CANVAS)
+
+    def settled():
+        box = canvas.bounding_box()
+        sx, sy = cam.image_width / box["width"], cam.image_height / box["height"]
+        return box if abs(sx - sy) < 0.01 and 0.7 < sx < 1.01 else None
+
+    return wait_for(settled, what="the camera to report the canvas's shape")
+
+
+def to_pixel(cam, box, p) -> tuple[float, float]:
+    """Where world point ``p`` appears on the page, on the canvas at ``box`` of the client
+    whose camera is ``cam`` (OpenCV convention: +z forward, +x right, +y down; fov is
+    vertical; computed in the reported image, then scaled to the box)."""
     from viser import transforms as vtf
 
     r = vtf.SO3(np.asarray(cam.wxyz, dtype=float)).as_matrix()
     q = r.T @ (np.asarray(p, dtype=float) - np.asarray(cam.position, dtype=float))
-    f = (cam.image_height / 2) / math.tan(cam.fov / 2)
-    return cam.image_width / 2 + f * q[0] / q[2], cam.image_height / 2 + f * q[1] / q[2]
+    w, h = cam.image_width, cam.image_height
+    f = (h / 2) / math.tan(cam.fov / 2)
+    u, v = w / 2 + f * q[0] / q[2], h / 2 + f * q[1] / q[2]
+    return box["x"] + u * box["width"] / w, box["y"] + v * box["height"] / h
 
 
 def straight_app(tmp_path, **kwargs) -> App:
@@ -78,7 +98,9 @@ def test_handover_while_dragging_and_while_replaying(app):
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.set_default_timeout(90_000)  # a hang guard: the machine may be busy
-            page.goto(app.url)
+            # A fixed pixel ratio below 1 (what viser's adaptive one drops to on a busy
+            # machine): the canvas's reported image is smaller than its page box.
+            page.goto(app.url + "?fixedDpr=0.75")
             page.get_by_text("You have control").wait_for(timeout=30_000)
             a_id = app.lock.owner
             panel = app.panels[a_id]
@@ -93,19 +115,16 @@ def test_handover_while_dragging_and_while_replaying(app):
             cam.look_at = (ego[0] + 0.3, ego[1], HANDLE_HEIGHT)
             wait_for(lambda: cam.update_timestamp > t_set
                      and abs(cam.position[2] - 2.0) < 1e-3, what="the browser's camera")
-            canvas = page.locator(CANVAS)
-            wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2
-                     and abs(canvas.bounding_box()["height"] - cam.image_height) < 2,
-                     what="the camera to report the canvas size")
+            canvas_box(page, cam)
             time.sleep(0.5)
-            box = canvas.bounding_box()
-            u0, v0 = to_pixel(cam, (ego[0], ego[1], HANDLE_HEIGHT))
-            u1, _ = to_pixel(cam, (ego[0] + 0.8, ego[1], HANDLE_HEIGHT))
+            box = canvas_box(page, cam)
+            x0, y0 = to_pixel(cam, box, (ego[0], ego[1], HANDLE_HEIGHT))
+            x1, _ = to_pixel(cam, box, (ego[0] + 0.8, ego[1], HANDLE_HEIGHT))
 
             # 1. The browser drags the ball forward and holds it still.
-            page.mouse.move(box["x"] + u0, box["y"] + v0)
+            page.mouse.move(x0, y0)
             page.mouse.down()
-            page.mouse.move(box["x"] + u1, box["y"] + v0, steps=6)
+            page.mouse.move(x1, y0, steps=6)
             wait_for(lambda: app.holdings.drag_holder == a_id
                      and app.runner.snapshot.teleop_stick[0] > 0.15, what="the drag to drive")
             time.sleep(0.8)  # held still past the 0.5 s timeout: it keeps driving
@@ -120,7 +139,7 @@ def test_handover_while_dragging_and_while_replaying(app):
             wait_for(lambda: app.runner.snapshot.teleop_stick == (0.0, 0.0), timeout=60,
                      what="the drive to end at the take-over")
             assert app.lock.owner == b_id and app.holdings.drag_holder is None
-            page.mouse.move(box["x"] + u1 + 40, box["y"] + v0, steps=3)  # A still dragging
+            page.mouse.move(x1 + 40, y0, steps=3)  # A still dragging
             page.mouse.up()
             time.sleep(0.3)
             assert app.runner.snapshot.teleop_stick == (0.0, 0.0)

@@ -25,6 +25,7 @@ from app.paths import TrackedPath
 from app.ui.server import App
 from tests.support import FakeClock, advance_runner, run_until
 from tests.support import wait_for as shared_wait_for
+from tests.test_handover_browser import canvas_box
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -32,7 +33,6 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-a
         "--disable-quic", "--no-first-run"]
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
-CANVAS = 'canvas[data-engine^="three.js"]'
 
 if not os.path.exists(CHROMIUM):  # fail, do not skip: `make system-deps` installs it
     pytest.fail(f"{CHROMIUM} is missing: apt-get install -y chromium (make system-deps)",
@@ -152,29 +152,24 @@ def test_browser_walkthrough(app):
             wait_for(lambda: cam.update_timestamp > t_set and abs(cam.position[2] - 7.0) < 1e-3
                      and abs(cam.look_at[0] - 2.0) < 1e-3,
                      what="the browser to report the top-down camera")
-            # The browser reports its canvas size with the camera, which may lag a layout
-            # change (the tab switch): wait until it matches what the page shows.
-            canvas = page.locator(CANVAS)
-            wait_for(lambda: abs(canvas.bounding_box()["width"] - cam.image_width) < 2
-                     and abs(canvas.bounding_box()["height"] - cam.image_height) < 2,
-                     what="the camera to report the canvas size")
+            # The browser reports its canvas with the camera, which may lag a layout change
+            # (the tab switch): wait until it has the shape the page shows.
+            box = canvas_box(page, cam)
             rendered(page)
-            box = canvas.bounding_box()
             # A gentle zigzag in the part of the canvas that no panel covers (the GUI floats
             # at the right).
             fractions = [(0.06, 0.51), (0.22, 0.49), (0.38, 0.51), (0.54, 0.49)]
             targets = []
             for fu, fv in fractions:
-                u, v = fu * cam.image_width, fv * cam.image_height
-                targets.append(pixel_ray_ground(cam, u, v))
-                page.mouse.click(box["x"] + u, box["y"] + v)
+                targets.append(pixel_ray_ground(cam, fu * cam.image_width, fv * cam.image_height))
+                page.mouse.click(box["x"] + fu * box["width"], box["y"] + fv * box["height"])
                 n = len(targets)
                 wait_for(lambda n=n: len(app.drawer.points) >= n, timeout=10,
                          what=f"click {n} to reach the server")
             targets = np.array(targets)
             draft = app.drawer.draft()
             assert len(draft) == 4
-            metres_per_pixel = 2 * 7.0 * math.tan(cam.fov / 2) / cam.image_height
+            metres_per_pixel = 2 * 7.0 * math.tan(cam.fov / 2) / box["height"]  # page pixels
             assert np.abs(draft - targets).max() < 2 * metres_per_pixel, (draft, targets)
             wait_for(lambda: app.server.scene.get_handle_by_name("/draft/points") is not None,
                      what="the draft in the scene")
