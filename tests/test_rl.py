@@ -147,9 +147,10 @@ def test_scheduled_action_std_follows_the_schedule_and_is_not_learned():
 def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "2", "--num-envs", "8",
-         "--workers", "2", "--log-dir", str(tmp_path), "--no-progress"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
+         "--workers", "2", "--learner-threads", "2", "--log-dir", str(tmp_path),
+         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((tmp_path / "config.json").read_text())["learner_threads"] == 2
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["env_steps"] == 2 * 8 * 48
     for name in ("policy.pt", "policy.onnx", "final.pt", "curve.jsonl", "config.json",
@@ -174,9 +175,11 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
 
 
 def test_train_flag_errors_are_one_line():
-    proc = subprocess.run([sys.executable, "-m", "app", "train", "--seed", "-1"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "--seed" in proc.stderr
+    for flag, value in (("--seed", "-1"), ("--learner-threads", "0")):
+        proc = subprocess.run([sys.executable, "-m", "app", "train", flag, value], cwd=ROOT,
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and flag in proc.stderr
+        assert len(proc.stderr.strip().splitlines()[-1]) < 200
 
 
 def _assert_onnx_matches_torch(pt: Path, onnx_file: Path, n: int = 1000):

@@ -110,6 +110,10 @@ class TrainConfig:
     critic_warmup: int = 0  # PPO iterations with the actor frozen; the CLI's default is 30
     # with --warm-start (no warm start: nothing to warm up)
     max_minutes: float | None = None  # stop (cleanly: checkpoint, export) after this wall time
+    # torch threads for the PPO update, while the workers wait for the next rollout (the
+    # rollout's own inference always uses one): more than 1 only with cores free then (not
+    # beside a second run or tests, where OpenMP's spin-waiting made updates 50x slower)
+    learner_threads: int = 1
 
 
 class RslVecEnv(VecEnv):
@@ -287,7 +291,9 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
             t0 = time.time()
             obs, ended = rollout(alg, venv, obs, config.ppo.num_steps_per_env)
             t1 = time.time()
+            torch.set_num_threads(config.learner_threads)
             losses = alg.update()
+            torch.set_num_threads(1)
             if frozen:
                 alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
             std = alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)

@@ -60,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="a mirror-symmetric actor: left turns answered as mirrored right ones "
                         "(preview layout, or paper with --follower-action speed)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
+    p.add_argument("--learner-threads", type=int, default=TrainConfig.learner_threads,
+                   help="torch threads for the PPO update (the workers wait meanwhile); more "
+                        "than 1 only on cores nothing else uses")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
     return p
@@ -82,13 +85,13 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
         critic_warmup=args.critic_warmup if args.warm_start else 0,
-        max_minutes=args.max_minutes)
+        max_minutes=args.max_minutes, learner_threads=args.learner_threads)
 
 
 def main(argv: list[str]) -> int:
     p = _parser()
     args = p.parse_args(argv)
-    for flag in ("iterations", "num_envs", "workers", "save_interval"):
+    for flag in ("iterations", "num_envs", "workers", "save_interval", "learner_threads"):
         if getattr(args, flag) < 1:
             p.error(f"--{flag.replace('_', '-')}: must be >= 1")
     if args.seed < 0:
