@@ -9,10 +9,37 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import mujoco
 
 from app.sim.world import DECIMATION, SimConfig, World
+
+
+def cpu_times(stat_text: str | None = None) -> tuple[float, float] | None:
+    """(stolen, total) CPU jiffies of the whole machine from Linux's ``/proc/stat`` (or the
+    given text of it); None where there is none. On a virtual machine ``steal`` is the time
+    the host gave this machine's CPUs to someone else: a wall-clock benchmark run while it
+    is high measures the neighbours, so the benchmarks report its share (``cpu_steal``)."""
+    if stat_text is None:
+        try:
+            stat_text = Path("/proc/stat").read_text()
+        except OSError:
+            return None
+    for line in stat_text.splitlines():
+        fields = line.split()
+        if fields and fields[0] == "cpu" and len(fields) >= 9:
+            jiffies = [float(v) for v in fields[1:9]]  # user .. steal (guest is in user)
+            return jiffies[7], sum(jiffies)
+    return None
+
+
+def steal_share(before: tuple[float, float] | None, after: tuple[float, float] | None
+                ) -> float | None:
+    """The share of CPU time stolen by the host between two :func:`cpu_times` readings."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return round((after[0] - before[0]) / (after[1] - before[1]), 3)
 
 
 def _driving_command(i: int) -> list[float]:
@@ -28,7 +55,7 @@ def physics_bench(seconds: float = 4.0, repeats: int = 5) -> dict:
     raw_data = mujoco.MjData(m)
     n_ctrl = max(10, int(seconds / repeats / 0.02 / 4))
     best_api = best_raw = math.inf
-    i = 0
+    i, stolen0 = 0, cpu_times()
     for _ in range(repeats):
         t = time.perf_counter()
         for _ in range(n_ctrl):
@@ -42,6 +69,7 @@ def physics_bench(seconds: float = 4.0, repeats: int = 5) -> dict:
             mujoco.mj_step(m, raw_data)
         best_raw = min(best_raw, (time.perf_counter() - t) / (n_ctrl * DECIMATION))
     api, raw = 1.0 / best_api, 1.0 / best_raw
+    steal = steal_share(stolen0, cpu_times())
     return {
         "physics_steps_per_s": round(api, 1),
         "raw_mj_step_per_s": round(raw, 1),
@@ -50,4 +78,5 @@ def physics_bench(seconds: float = 4.0, repeats: int = 5) -> dict:
         "control_steps_per_s": round(api / DECIMATION, 1),
         "timestep": m.opt.timestep,
         "mujoco": mujoco.__version__,
+        "cpu_steal": steal,
     }

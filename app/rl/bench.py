@@ -10,7 +10,10 @@ waiting for the slower worker, the doorbell and the main process).
 ``cpu_us_per_env_step`` is the CPU time of the workers and the main process per env step,
 and ``cpu_bound_ratio_two_core`` the ratio that rate would give on two otherwise idle cores
 with no waiting: a figure that other jobs on the machine disturb far less than the wall
-clock (they still slow the caches).
+clock (they still slow the caches). ``cpu_steal`` is the share of the machine's CPU time
+the host (a virtual machine's) gave to others during the timed run: well above a few
+percent, the wall-clock figures measure the neighbours, and the physics limit (best of
+five short runs) is then measured in the luckier moments than the env (one long run).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import time
 
 import numpy as np
 
-from app.bench import physics_bench
+from app.bench import cpu_times, physics_bench, steal_share
 from app.rl.env import EnvConfig, VecPathEnv
 from app.sim.world import DECIMATION
 
@@ -36,12 +39,13 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
         for _ in range(5):  # warm up
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
         busy0, cpu0 = env.busy_seconds(), env.cpu_seconds()
-        main0 = time.process_time()
+        main0, stolen0 = time.process_time(), cpu_times()
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             env.step(base + rng.normal(0, 0.05, (num_envs, 5)))
             steps += num_envs
         wall = time.perf_counter() - t0
+        steal = steal_share(stolen0, cpu_times())
         rate = steps / wall
         busy = None if busy0 is None else ((env.busy_seconds() - busy0) / wall).round(3)
         cpu = time.process_time() - main0
@@ -65,4 +69,5 @@ def train_bench(seconds: float = 10.0, num_envs: int = 128, workers: int = 2,
         "workers": workers,
         "cpu_count": os.cpu_count(),
         "raw_mj_step_per_s": physics["raw_mj_step_per_s"],
+        "cpu_steal": steal,
     }

@@ -1,0 +1,25 @@
+"""The benchmarks' CPU-steal reading (a virtual machine's host taking its CPUs)."""
+
+from __future__ import annotations
+
+from app.bench import cpu_times, steal_share
+
+STAT = """cpu  100 5 50 800 10 0 5 30 0 0
+cpu0 50 2 25 400 5 0 2 15 0 0
+intr 12345
+"""
+
+
+def test_cpu_times_reads_the_steal_column_of_the_machine_line():
+    stolen, total = cpu_times(STAT)
+    assert stolen == 30 and total == 100 + 5 + 50 + 800 + 10 + 0 + 5 + 30
+    assert cpu_times("intr 1\n") is None
+
+
+def test_steal_share_is_the_stolen_part_of_the_time_between_two_readings():
+    before = cpu_times(STAT)
+    after = cpu_times("cpu  160 5 60 830 10 0 5 90 0 0\n")
+    assert steal_share(before, after) == round(60 / (60 + 10 + 30 + 60), 3)
+    assert steal_share(before, before) is None and steal_share(None, after) is None
+    live = cpu_times()  # this machine's own /proc/stat (Linux)
+    assert live is not None and 0 <= live[0] <= live[1]
