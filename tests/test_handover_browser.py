@@ -115,7 +115,6 @@ def test_handover_while_dragging_and_while_replaying(app):
             cam.look_at = (ego[0] + 0.3, ego[1], HANDLE_HEIGHT)
             wait_for(lambda: cam.update_timestamp > t_set
                      and abs(cam.position[2] - 2.0) < 1e-3, what="the browser's camera")
-            canvas_box(page, cam)
             time.sleep(0.5)
             box = canvas_box(page, cam)
             x0, y0 = to_pixel(cam, box, (ego[0], ego[1], HANDLE_HEIGHT))
