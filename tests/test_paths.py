@@ -473,3 +473,30 @@ def test_training_validation_and_test_routes_never_overlap():
     assert all(n.startswith("test_") for n, _ in test)
     for (_, a), (_, b) in zip(val, test, strict=True):
         assert a.shape != b.shape or not np.allclose(a, b)
+
+
+def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
+    """``app.rl.validate --kinds``: path kinds the route generator does not make, dense and
+    0.1 m spaced, none tighter than the drawing tool's radius, and the classical baseline
+    as a target beside the policies."""
+    from app.rl.env import training_paths
+    from app.rl.validate import _run, kind_paths, validation_paths
+
+    kinds = kind_paths()
+    names = [n for n, _ in kinds]
+    assert len(set(names)) == len(names) == 8 and all(n.startswith("kind_") for n in names)
+    seen = {tuple(np.round(p[len(p) // 2], 6)) for _, p in training_paths()
+            + validation_paths(3) + validation_paths(3, test=True)}
+    assert not seen & {tuple(np.round(p[len(p) // 2], 6)) for _, p in kinds}
+    for name, pts in kinds:
+        path = paths.TrackedPath(pts, name)
+        assert path.spacing == pytest.approx(0.1 if name.endswith("_sparse") else 0.005,
+                                             rel=0.05)
+    tightest = max(np.abs(paths.curvature(pts)).max() for _, pts in kinds)
+    assert 1 / 0.9 < tightest <= 1 / 0.8 * 1.02
+    # The figure-eight crosses itself: two far-apart stretches of it pass the origin.
+    eight = paths.TrackedPath(dict(kinds)["kind_figure_eight_1m"])
+    near = eight.s[np.hypot(*eight.points.T) < 0.01]
+    assert near.max() - near.min() > 5.0
+    r = _run(("baseline", "short", paths.straight(2.0, 0.005), "S1", "mid"))
+    assert r["controller"] == "baseline" and r["completed"] and not r["dropped"]

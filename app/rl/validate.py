@@ -6,6 +6,10 @@ both heights with S1 and S2, no noise; every episode runs through :class:`app.ep
 exactly as ``eval`` does. Given a run folder, it validates every ``export_*`` checkpoint
 (and the final one) and names the best: no drops, every path completed, then the lowest
 mean of CTE RMSE / 0.025 + HE RMSE / 0.05 (the issue's bars).
+
+``--kinds`` runs a third set instead: kinds of path the route generator does not make at
+all (:func:`kind_paths`), to see whether a policy tracks what users draw rather than what
+it was trained on. ``baseline`` as a target runs the classical baseline on the same set.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from app import paths as P
+from app.paths.generators import figure_eight, lane_change
+from app.paths.smoothing import smooth_polyline
 from app.rl.routes import TEST, VALIDATION, routes
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
@@ -46,37 +52,83 @@ def validation_paths(count: int = 6, test: bool = False) -> list[tuple[str, np.n
             ("u_turn_0.8m_right", u_turn(left=False))]
 
 
+def _drawn(rng: np.random.Generator, corners: int = 7) -> np.ndarray:
+    """A random path as a user might click it (legs of 1.5-3 m, turns up to 90 degrees),
+    smoothed by the drawing tool's own smoother to its 0.8 m radius."""
+    pts, heading = [np.zeros(2)], 0.0
+    for _ in range(corners):
+        heading += rng.uniform(-1.6, 1.6)
+        pts.append(pts[-1] + rng.uniform(1.5, 3.0) * np.array([math.cos(heading),
+                                                               math.sin(heading)]))
+    return smooth_polyline(np.array(pts), 0.8, 0.005)
+
+
+def _resampled(pts: np.ndarray, spacing: float) -> np.ndarray:
+    path = P.TrackedPath(pts)
+    return np.vstack([path.point_at(np.arange(0.0, path.length, spacing)), pts[-1:]])
+
+
+def kind_paths() -> list[tuple[str, np.ndarray]]:
+    """Kinds of path that neither training nor validation has: a self-crossing
+    figure-eight of 1 m loops, a zig-zag and a run of hairpins as the drawing tool smooths
+    clicked corners, a lane change of 0.5 m in 1.5 m (0.86 m radius at its tightest), two
+    random drawn paths, and two of them again at 0.1 m spacing."""
+    drawn = np.random.default_rng(12345)
+    zigzag = smooth_polyline(np.array([(0, 0), (2, 1), (4, -1), (6, 1), (8, -1), (10, 0)],
+                                      float), 0.8, 0.005)
+    hairpins = smooth_polyline(np.array([(0, 0), (3, 0), (3, 2), (0, 2), (0, 4), (3, 4)],
+                                        float), 0.8, 0.005)
+    drawn_a, drawn_b = _drawn(drawn), _drawn(drawn)
+    return [("kind_figure_eight_1m", figure_eight(radius=1.0)), ("kind_zigzag", zigzag),
+            ("kind_hairpins", hairpins), ("kind_lane_change_0.5m", lane_change(0.5, 1.5)),
+            ("kind_drawn_a", drawn_a), ("kind_drawn_b", drawn_b),
+            ("kind_zigzag_sparse", _resampled(zigzag, 0.1)),
+            ("kind_drawn_a_sparse", _resampled(drawn_a, 0.1))]
+
+
 def _run(job) -> dict:
     policy, name, pts, payload, height = job
     from app.control.policy import PolicyController
-    from app.evaluate import run_episode
+    from app.evaluate import make_controller, run_episode
 
     path = P.TrackedPath(pts, name)
-    r = run_episode(path, PolicyController.load(policy), payload, height)
+    ctrl = (make_controller("baseline", path) if policy == "baseline"
+            else PolicyController.load(policy))
+    r = run_episode(path, ctrl, payload, height)
     r.update(path=name, spacing=path.spacing)
     return r
 
 
-def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False) -> dict:
-    jobs = [(policy, name, pts, pl, h) for name, pts in validation_paths(count, test)
-            for pl, h in CASES]
+def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
+             kinds: bool = False) -> dict:
+    """The summary of ``policy`` (a .pt file, or ``baseline``) on the validation set (the
+    test set with ``test``, :func:`kind_paths` with ``kinds``), every path at both heights
+    with S1 and S2."""
+    paths = kind_paths() if kinds else validation_paths(count, test)
+    jobs = [(policy, name, pts, pl, h) for name, pts in paths for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
         results = pool.map(_run, jobs)
     dense = [r for r in results if r["spacing"] < 0.05]
     sparse = [r for r in results if r["spacing"] >= 0.05]
     turns = [r for r in results if "u_turn" in r["path"]]
+
+    def turn_max(side: str | None) -> float | None:
+        rows = [r["cte_max"] for r in turns
+                if side is None or ("_right" in r["path"]) == (side == "right")]
+        return float(max(rows)) if rows else None
+
     summary = {
-        "policy": policy, "set": "test" if test else "validation", "episodes": len(results),
+        "policy": policy, "set": "kinds" if kinds else "test" if test else "validation",
+        "episodes": len(results),
         "dropped": sum(r["dropped"] for r in results),
         "completed": sum(r["completed"] for r in results),
         "cte_rmse_dense": float(np.mean([r["cte_rmse"] for r in dense])) if dense else None,
         "cte_rmse_sparse": float(np.mean([r["cte_rmse"] for r in sparse])) if sparse else None,
         "he_rmse": float(np.mean([r["he_rmse"] for r in results])),
-        "cte_max_u_turn": float(max(r["cte_max"] for r in turns)),
-        "cte_max_u_turn_left": float(max(r["cte_max"] for r in turns
-                                         if "_right" not in r["path"])),
-        "cte_max_u_turn_right": float(max(r["cte_max"] for r in turns
-                                          if "_right" in r["path"])),
+        "cte_max_u_turn": turn_max(None),
+        "cte_max_u_turn_left": turn_max("left"),
+        "cte_max_u_turn_right": turn_max("right"),
+        "cte_max": float(max(r["cte_max"] for r in results)),
         "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
     }
     summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
@@ -86,7 +138,8 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False) 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.validate", description=__doc__)
-    p.add_argument("targets", nargs="+", help="policy files (.pt) or training run folders")
+    p.add_argument("targets", nargs="+",
+                   help="policy files (.pt), training run folders, or baseline")
     p.add_argument("--count", type=int, default=6, help="generated validation paths")
     p.add_argument("--every", type=int, default=1, help="validate every k-th export")
     p.add_argument("--last", type=int, default=0, help="only the last N exports of a run")
@@ -94,10 +147,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
     p.add_argument("--test", action="store_true",
                    help="the test set (another seed stream; report it, never select on it)")
+    p.add_argument("--kinds", action="store_true",
+                   help="path kinds the route generator does not make (figure-eight, "
+                        "zig-zag, hairpins, a quick lane change, drawn paths)")
     args = p.parse_args(argv)
+    if args.test and args.kinds:
+        p.error("--test and --kinds are two different sets: give one")
     files: list[Path] = []
     for t in map(Path, args.targets):
-        if t.is_dir():
+        if str(t) == "baseline":
+            files.append(t)
+        elif t.is_dir():
             exports = sorted(t.glob("export_*/policy.pt"),
                              key=lambda f: int(f.parent.name.split("_")[1]))[:: args.every]
             if args.last:
@@ -107,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             files.append(t)
     best = None
     for f in files:
-        s = validate(str(f), args.count, args.workers, args.test)
+        s = validate(str(f), args.count, args.workers, args.test, args.kinds)
         ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
