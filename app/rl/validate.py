@@ -63,11 +63,6 @@ def _drawn(rng: np.random.Generator, corners: int = 7) -> np.ndarray:
     return smooth_polyline(np.array(pts), 0.8, 0.005)
 
 
-def _resampled(pts: np.ndarray, spacing: float) -> np.ndarray:
-    path = P.TrackedPath(pts)
-    return np.vstack([path.point_at(np.arange(0.0, path.length, spacing)), pts[-1:]])
-
-
 def kind_paths() -> list[tuple[str, np.ndarray]]:
     """Kinds of path that neither training nor validation has: a self-crossing
     figure-eight of 1 m loops, a zig-zag and a run of hairpins as the drawing tool smooths
@@ -82,8 +77,8 @@ def kind_paths() -> list[tuple[str, np.ndarray]]:
     return [("kind_figure_eight_1m", figure_eight(radius=1.0)), ("kind_zigzag", zigzag),
             ("kind_hairpins", hairpins), ("kind_lane_change_0.5m", lane_change(0.5, 1.5)),
             ("kind_drawn_a", drawn_a), ("kind_drawn_b", drawn_b),
-            ("kind_zigzag_sparse", _resampled(zigzag, 0.1)),
-            ("kind_drawn_a_sparse", _resampled(drawn_a, 0.1))]
+            ("kind_zigzag_sparse", P.resample(zigzag, 0.1)),
+            ("kind_drawn_a_sparse", P.resample(drawn_a, 0.1))]
 
 
 def _run(job) -> dict:
