@@ -28,19 +28,21 @@ DRIVING = np.array([[0.3, 0.0, 0.3, 0.0, 0.0]])  # both forward, no turn: mirror
 
 
 def _inputs_at_offset(offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """The paper inputs and the preview layout's inputs of an aligned formation ``offset``
-    metres left of a straight path, after a step of straight driving."""
+    """The paper inputs (17) and the extra ones (9: signed error, path ahead) of an aligned
+    formation ``offset`` metres left of a straight path, after a step of straight driving."""
     task = PathTask(P.TrackedPath(P.straight(6.0, 0.005)), 1, TaskConfig())
     poses = np.array([[[1.275, offset, 0.0], [0.725, offset, 0.0], [1.0, offset, 0.0]]])
     task.reset(poses, np.array([0.55]))
     r = task.evaluate(poses, np.array([0.55]), np.array([0.02]), DRIVING)
-    return r.obs[0], LAYOUTS["preview"].assemble(r.obs[0], r.extra[0])
+    return r.obs[0], r.extra[0]
 
 
 def test_the_papers_inputs_are_the_same_on_both_sides_of_the_path():
     for d in (0.02, 0.1, 0.3):
-        left, left_preview = _inputs_at_offset(d)
-        right, right_preview = _inputs_at_offset(-d)
+        left, left_extra = _inputs_at_offset(d)
+        right, right_extra = _inputs_at_offset(-d)
+        left_preview = LAYOUTS["preview"].assemble(left, left_extra)
+        right_preview = LAYOUTS["preview"].assemble(right, right_extra)
         np.testing.assert_array_equal(left, right)
         assert left[2] == pytest.approx(d)  # unsigned e_c
         # The preview layout's signed error (input 17) and path ahead do tell them apart.
@@ -71,8 +73,8 @@ def test_the_preview_policy_steers_back_to_the_path_from_either_side():
     assert card["layout"]["name"] == "preview"
     path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
     for offset in (0.1, -0.1):
-        _, inputs = _inputs_at_offset(offset)
-        turn = ctrl._forward(inputs)[1]
+        obs, extra = _inputs_at_offset(offset)
+        turn = ctrl.act(ControlInput(0.0, np.zeros((3, 3)), obs, None, extra))[1]
         assert np.sign(turn) == -np.sign(offset) and abs(turn) > 0.05  # towards the path
         config = replace(sim_config_for(path, "S1", "mid", 0), start=(0.6, offset, 0.0))
         episode = Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path))
