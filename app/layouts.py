@@ -84,7 +84,7 @@ CRITIC = ObsLayout("critic", OBS_NAMES + EXTRA_NAMES + ("geo_cte", "geo_he"), "a
 MIRROR_ODD = frozenset({
     "heading_error", "prev_w_e", "prev_v_fy", "prev_w_f", "ego_heading_rel_payload",
     "payload_heading_rel_follower", "payload_y_in_ego", "follower_y_in_payload",
-    "ego_follower_heading", "follower_y_in_ego", "signed_cross_track_error",
+    "ego_follower_heading", "follower_y_in_ego", "signed_cross_track_error", "side_estimate",
     *(n for n in EXTRA_NAMES if n.startswith("path_y_"))})
 
 
@@ -98,18 +98,41 @@ def mirror(layout_name: str, follower_action: str = "relative") -> dict[str, lis
     ``follower_action="speed"``: outputs (v_e, w_e, v_f, unused, w_f), and the actor does not
     read inputs 5-6 (the node's previous v_fx, v_fy)."""
     lay = layout(layout_name)
-    sign = [-1.0 if n in MIRROR_ODD else 1.0 for n in lay.inputs]
-    keep = [1.0] * lay.dim
+    names = actor_inputs(layout_name, follower_action)
+    sign = [-1.0 if n in MIRROR_ODD else 1.0 for n in names]
+    keep = [1.0] * len(names)
     if lay.follower_conversion == "adjoint":
         act = [1.0, -1.0, 1.0, -1.0, -1.0]
-    elif follower_action == "speed":
+    elif follower_action in ("speed", "speed_side"):
         act = [1.0, -1.0, 1.0, 1.0, -1.0]
-        for name in ("prev_v_fx", "prev_v_fy"):
-            keep[lay.inputs.index(name)] = 0.0
+        for name in ("prev_v_fx", "prev_v_fy"):  # speed_side: read as the estimate instead
+            keep[names.index(name)] = 0.0
     else:
         raise ValueError(f"a mirror-symmetric actor on the {layout_name!r} layout needs "
                          "--follower-action speed (the node's v_fx, v_fy do not mirror)")
     return {"obs_sign": sign, "obs_keep": keep, "act_sign": act}
+
+
+SIDE_INPUT = "side_estimate"  # app/side.py: what a speed_side actor reads after the 17
+
+
+def actor_inputs(layout_name: str, follower_action: str = "relative") -> tuple[str, ...]:
+    """The network's inputs: the layout's, and a ``speed_side`` policy's side estimate,
+    which its exported model computes from the 17 itself (app/side.py)."""
+    extra = (SIDE_INPUT,) if follower_action == "speed_side" else ()
+    return layout(layout_name).inputs + extra
+
+
+def actor_dim(layout_name: str, follower_action: str = "relative") -> int:
+    return len(actor_inputs(layout_name, follower_action))
+
+
+def actor_normalisation(layout_name: str, follower_action: str = "relative"
+                        ) -> tuple[list[float], list[float]]:
+    """(offset, scale) of the network's inputs; the side estimate is scaled as e_c."""
+    lay = layout(layout_name)
+    extra = 1 if follower_action == "speed_side" else 0
+    return list(lay.offset) + [0.0] * extra, list(lay.scale) + [0.05] * extra
 
 
 def layout(name: str) -> ObsLayout:

@@ -34,6 +34,7 @@ import numpy as np
 
 from app import geometry
 from app.paths import TrackedPath
+from app.side import split
 from app.sim.world import ACTION_LIMITS, DROP_Z
 
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
@@ -71,12 +72,12 @@ def sanitize_action(raw) -> np.ndarray:
     return np.clip(a, -ACTION_LIMITS, ACTION_LIMITS)
 
 
-FOLLOWER_ACTIONS = ("relative", "speed")
+FOLLOWER_ACTIONS = ("relative", "speed", "speed_side")
 # Inputs of the paper node's 17 that its follower formula depends on (OBS_NAMES).
 _D, _XFE, _YFE = 14, 15, 16
 
 
-def node_action_from_follower_speed(action, obs) -> np.ndarray:
+def node_action_from_follower_speed(action, obs, side=None) -> np.ndarray:
     """The paper node's 5 outputs from a policy's (v_e, w_e, v_f, unused, w_f), where v_f is
     the follower's forward speed itself: the node's formula inverted.
 
@@ -88,12 +89,18 @@ def node_action_from_follower_speed(action, obs) -> np.ndarray:
     follower 7x larger. A policy that outputs v_f and this map (exported inside its
     network, so the node is unchanged) sets v_fx = v_fy = ((cos d - sin d) v_f +
     w_f (y_fe - x_fe)) / 2, which the node turns back into v_f exactly.
+
+    ``side`` (a ``speed_side`` policy, app/side.py): the estimate of the signed cross-track
+    error to carry in v_fx - v_fy, which the node does not act on.
     """
     a = sanitize_action(action)  # the node clips w_f; the map must use the clipped one
     o = np.asarray(obs, dtype=float)
     d = o[..., _D]
     half = 0.5 * (a[..., 2] * (np.cos(d) - np.sin(d)) + a[..., 4] * (o[..., _YFE] - o[..., _XFE]))
-    return np.stack([a[..., 0], a[..., 1], half, half, a[..., 4]], axis=-1)
+    v_fx = v_fy = half
+    if side is not None:
+        v_fx, v_fy = split(half, np.asarray(side, dtype=float), float(ACTION_LIMITS[2]))
+    return np.stack([a[..., 0], a[..., 1], v_fx, v_fy, a[..., 4]], axis=-1)
 
 
 def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
@@ -104,9 +111,20 @@ def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> 
                    ACTION_LIMITS)
 
 
-def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """Gaussian sensor noise on observations (the same for obs and extra)."""
-    return x if sigma <= 0 else x + rng.normal(0.0, sigma, np.shape(x))
+PREV_ACTION = slice(3, 8)  # the previous action's place in the 17 inputs
+
+
+def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,
+                      exact: slice | None = None) -> np.ndarray:
+    """Gaussian sensor noise on observations (the same for obs and extra). ``exact``: the
+    columns that are not measured (``PREV_ACTION`` in the 17: the node's own last command,
+    which it knows exactly, and a ``speed_side`` policy's memory) get none."""
+    if sigma <= 0:
+        return x
+    noise = rng.normal(0.0, sigma, np.shape(x))
+    if exact is not None:
+        noise[..., exact] = 0.0
+    return x + noise
 
 
 @dataclass

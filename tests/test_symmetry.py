@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from app import paths as P
-from app.layouts import LAYOUTS, mirror
+from app.layouts import LAYOUTS, actor_normalisation, mirror
 from app.rl.env import EnvConfig, VecPathEnv
 from app.rl.routes import routes
 from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
@@ -66,7 +66,7 @@ def _actor(cfg: TrainConfig):
 
 
 @pytest.mark.parametrize("layout_name, follower_action",
-                         [("preview", "relative"), ("paper", "speed")])
+                         [("preview", "relative"), ("paper", "speed"), ("paper", "speed_side")])
 def test_the_symmetric_actor_answers_the_mirror_with_the_mirrored_action(
         layout_name, follower_action, tmp_path):
     from app.rl.policy_export import export
@@ -77,19 +77,19 @@ def test_the_symmetric_actor_answers_the_mirror_with_the_mirrored_action(
     alg = _actor(cfg)
     m = mirror(layout_name, follower_action)
     sign, act = torch.tensor(m["obs_sign"]), torch.tensor(m["act_sign"])
-    lay = LAYOUTS[layout_name]
+    offset, scale = (np.asarray(v) for v in actor_normalisation(layout_name, follower_action))
     with torch.no_grad():  # a trained-looking network: perturb every weight
         for p in alg.actor.parameters():
             p.add_(0.3 * torch.randn_like(p))
-    obs = torch.as_tensor(np.asarray(lay.offset) + np.asarray(lay.scale)
-                          * np.random.default_rng(0).normal(0, 1, (64, lay.dim)),
+    obs = torch.as_tensor(offset + scale * np.random.default_rng(0).normal(0, 1, (64, len(offset))),
                           dtype=torch.float32)
     with torch.no_grad():
         out = alg.actor({"policy": obs})
         out_m = alg.actor({"policy": obs * sign})
     torch.testing.assert_close(out_m, out * act, atol=1e-5, rtol=0)
     assert out.abs().max() > 0.05  # not trivially zero
-    if follower_action == "speed":  # the node's previous v_fx, v_fy are not read
+    if follower_action != "relative":  # the node's previous v_fx, v_fy are not read
+        # (speed_side: its export's symmetry is tests/test_side_memory.py's)
         poked = obs.clone()
         poked[:, 5:7] += 0.3
         with torch.no_grad():

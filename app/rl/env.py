@@ -28,15 +28,17 @@ from types import SimpleNamespace
 import numpy as np
 
 from app import paths as P
-from app.layouts import CRITIC, layout
+from app.layouts import CRITIC, actor_dim, layout
 from app.model import dimensions as D
 from app.rl.routes import TRAIN, routes
 from app.rl.workers import WorkerPool
+from app.side import side_estimate
 from app.sim.batch import planar_poses_of, step_worlds
 from app.sim.lowlevel import FirmwareBatch
 from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
+    PREV_ACTION,
     PathTask,
     TaskConfig,
     node_action_from_follower_speed,
@@ -83,7 +85,9 @@ class EnvConfig:
     backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
     # "relative": the policy outputs the follower's twist relative to the ego (v_fx, v_fy,
     # w_f); "speed": its forward speed v_f instead, mapped to the node's outputs by
-    # task.node_action_from_follower_speed (paper layout only; exported with the network).
+    # task.node_action_from_follower_speed (paper layout only; exported with the network);
+    # "speed_side": that, and the side of the path carried in the node's unused v_fx - v_fy
+    # (app/side.py), the actor reading the estimate as one more input.
     follower_action: str = "relative"
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
@@ -174,20 +178,25 @@ class WorldBatch:
         self._store(local, _rows(r, local))
 
     def _observations(self) -> tuple[np.ndarray, np.ndarray]:
-        self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.rng)
-        return self.given.copy(), self.critic_obs.copy()
+        self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.rng,
+                                       exact=PREV_ACTION)
+        if self.config.follower_action != "speed_side":
+            return self.given.copy(), self.critic_obs.copy()
+        self.side = side_estimate(self.given)
+        return np.concatenate([self.given, self.side[:, None]], axis=1), self.critic_obs.copy()
 
     def _actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(sent, applied): the clipped command and the one the world executes with
         actuation noise. A follower-speed policy's action is mapped to the node's outputs
         from the inputs it was given, and the noise goes on v_f, not on v_fx + v_fy."""
-        if self.config.follower_action != "speed":
+        if self.config.follower_action == "relative":
             sent = sanitize_action(actions)
             return sent, perturb_action(sent, self.config.action_noise, self.rng)
+        side = self.side if self.config.follower_action == "speed_side" else None
         own = sanitize_action(actions)
         noisy = perturb_action(own, self.config.action_noise, self.rng)
-        return (sanitize_action(node_action_from_follower_speed(own, self.given)),
-                sanitize_action(node_action_from_follower_speed(noisy, self.given)))
+        return (sanitize_action(node_action_from_follower_speed(own, self.given, side)),
+                sanitize_action(node_action_from_follower_speed(noisy, self.given, side)))
 
     def reset_all(self) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(np.arange(self.n))
@@ -266,7 +275,7 @@ class VecPathEnv:
         if c.backend not in ("mujoco", "warp"):
             raise ValueError(f"backend: 'mujoco' or 'warp', got {c.backend!r}")
         self.num_envs = c.num_envs
-        self.num_obs, self.num_actions = layout(c.layout).dim, ACT_DIM
+        self.num_obs, self.num_actions = actor_dim(c.layout, c.follower_action), ACT_DIM
         self.num_critic_obs = CRITIC.dim
         self.slices = split_by_path(c.num_envs, len(c.paths), c.num_workers)
         self._local: WorldBatch | None = None

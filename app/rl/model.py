@@ -15,6 +15,7 @@ import torch
 from rsl_rl.models import MLPModel
 from torch import nn
 
+from app.side import side_estimate, split
 from app.task import ACTION_LIMITS
 
 
@@ -89,11 +90,30 @@ class FollowerSpeedHead(nn.Module):
         self.register_buffer("limits", torch.as_tensor(ACTION_LIMITS, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        a = self._clipped(self.policy(obs))
+        half = self._half(a, obs)
+        return torch.stack([a[:, 0], a[:, 1], half, half, a[:, 4]], dim=1)
+
+    def _clipped(self, raw: torch.Tensor) -> torch.Tensor:
         # Clipped first, as training clips before the map: the node clips w_f to +/-1 after,
         # and a raw w_f beyond it here would put its excess into v_fx + v_fy, which the node
         # divides by cos d - sin d (near zero in a left turn): metres per second of error.
-        lim = self.limits.to(obs.dtype)
-        a = torch.maximum(torch.minimum(self.policy(obs), lim), -lim)
+        lim = self.limits.to(raw.dtype)
+        return torch.maximum(torch.minimum(raw, lim), -lim)
+
+    def _half(self, a: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         d = obs[:, 14]
-        half = 0.5 * (a[:, 2] * (torch.cos(d) - torch.sin(d)) + a[:, 4] * (obs[:, 16] - obs[:, 15]))
-        return torch.stack([a[:, 0], a[:, 1], half, half, a[:, 4]], dim=1)
+        return 0.5 * (a[:, 2] * (torch.cos(d) - torch.sin(d)) + a[:, 4] * (obs[:, 16] - obs[:, 15]))
+
+
+class FollowerSideHead(FollowerSpeedHead):
+    """A ``speed_side`` policy's: the side estimate (app/side.py) computed from the node's 17
+    inputs and given to the network as its 18th, and written back into v_fx - v_fy, as
+    :func:`app.task.node_action_from_follower_speed` does with ``side``. Traced, not
+    scripted, for TorchScript (app/side.py serves numpy and torch alike)."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        estimate = side_estimate(obs)
+        a = self._clipped(self.policy(torch.cat([obs, estimate[:, None]], dim=1)))
+        v_fx, v_fy = split(self._half(a, obs), estimate, float(ACTION_LIMITS[2]))
+        return torch.stack([a[:, 0], a[:, 1], v_fx, v_fy, a[:, 4]], dim=1)

@@ -2,7 +2,8 @@
 
 Both take the layout's raw inputs (the fixed normalisation is inside) and give the caller's
 5 outputs; a ``--follower-action speed`` policy gets :class:`FollowerSpeedHead` as its last
-step, so its outputs are the paper node's too.
+step, so its outputs are the paper node's too, and a ``speed_side`` one
+:class:`FollowerSideHead` (its side estimate in, and back out in v_fx - v_fy).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 from rsl_rl.algorithms import PPO
 
 from app.layouts import layout
-from app.rl.model import FollowerSpeedHead, MirrorSymmetric
+from app.rl.model import FollowerSideHead, FollowerSpeedHead, MirrorSymmetric
 
 
 def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative"
@@ -31,11 +32,16 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     was_training = policy.training
     policy.eval()
     jit_model, onnx_model = policy.as_jit().to("cpu"), policy.as_onnx().to("cpu").eval()
+    n = layout(layout_name).dim
     if follower_action == "speed":
         jit_model, onnx_model = FollowerSpeedHead(jit_model), FollowerSpeedHead(onnx_model)
-    torch.jit.script(jit_model).save(str(out_dir / "policy.pt"))
+    if follower_action == "speed_side":
+        onnx_model = FollowerSideHead(onnx_model)
+        jit = torch.jit.trace(FollowerSideHead(jit_model), torch.zeros(2, n))
+    else:
+        jit = torch.jit.script(jit_model)
+    jit.save(str(out_dir / "policy.pt"))
     onnx_path = out_dir / "policy.onnx"
-    n = layout(layout_name).dim
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         torch.onnx.export(onnx_model, (torch.zeros(1, n),), str(onnx_path),
                           input_names=["obs"], output_names=["actions"], opset_version=18,

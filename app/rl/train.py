@@ -26,7 +26,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from app.layouts import CRITIC, layout, mirror
+from app.layouts import CRITIC, actor_normalisation, mirror
 from app.rl.env import CAUSES, EPISODE_FIELDS, TERM_NAMES, EnvConfig, VecPathEnv
 from app.rl.imitation import ImitationConfig, collect_demonstrations, fit_actor
 from app.rl.policy_export import export
@@ -71,7 +71,7 @@ class PPOConfig:
 
     def runner_cfg(self, layout_name: str, follower_action: str = "relative") -> dict:
         """rsl-rl's configuration dictionary (actor: the layout; critic: privileged)."""
-        lay = layout(layout_name)
+        offset, scale = actor_normalisation(layout_name, follower_action)
         model = {"class_name": "app.rl.model:ScaledMLPModel",
                  "hidden_dims": list(self.hidden_dims), "activation": self.activation}
         sym = {"mirror": mirror(layout_name, follower_action)} if self.symmetric else {}
@@ -79,7 +79,7 @@ class PPOConfig:
             "num_steps_per_env": self.num_steps_per_env,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
             "multi_gpu": None,
-            "actor": {**model, "input_offset": list(lay.offset), "input_scale": list(lay.scale),
+            "actor": {**model, "input_offset": offset, "input_scale": scale,
                       "init_std_per_output": list(self.init_std),
                       "output_bias": list(self.output_bias), **sym,
                       "distribution_cfg": {"class_name": "GaussianDistribution",

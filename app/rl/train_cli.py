@@ -36,7 +36,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the policy's follower output: its twist relative to the ego (the "
                         "node's v_fx, v_fy, w_f), or its forward speed, mapped to the node's "
                         "outputs inside the exported network (paper layout; well-conditioned "
-                        "in tight left turns, where the node's formula nears its singularity)")
+                        "in tight left turns, where the node's formula nears its singularity); "
+                        "speed_side: that, and the side of the path remembered in the node's "
+                        "unused v_fx - v_fy (app/side.py)")
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
@@ -96,8 +98,9 @@ def main(argv: list[str]) -> int:
             p.error(f"--{flag.replace('_', '-')}: must be >= 1")
     if args.seed < 0:
         p.error("--seed: must be >= 0")
-    if args.follower_action == "speed" and args.layout != "paper":
-        p.error("--follower-action speed: for the paper layout (its node's formula) only")
+    if args.follower_action != "relative" and args.layout != "paper":
+        p.error(f"--follower-action {args.follower_action}: for the paper layout (its node's "
+                "formula) only")
     if args.symmetric:
         try:
             mirror(args.layout, args.follower_action)

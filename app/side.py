@@ -1,0 +1,92 @@
+"""Which side of the path the payload is on, carried in the one output the paper's node ignores.
+
+The paper's 17 inputs do not say which side of the path the payload is on (e_c is unsigned),
+and the node keeps no state but its previous action. But it drives the follower with
+``v_fx + v_fy`` only, and feeds the clipped ``v_fx`` and ``v_fy`` back as inputs 5 and 6: so
+``v_fx - v_fy`` is a number the node carries from one step to the next without acting on it.
+A ``--follower-action speed_side`` policy writes its signed estimate of the cross-track
+error there (``SCALE`` times it) and reads it back the next step, all inside its exported
+network: the node runs unchanged.
+
+The estimate, :func:`side_estimate`, from the 17 inputs alone:
+
+* predict: last step's estimate plus the sideways motion the last command caused, the payload
+  moving at ``SPEED_GAIN`` x the commanded ego speed along its own heading (``-e_h`` from the
+  path): ``x - SPEED_GAIN v_e sin(e_h) dt``;
+* measure: e_c is an upper bound of the true offset (the distance to the nearest waypoint,
+  never less than the distance to the path), so a prediction larger than e_c is cut to it,
+  and a smaller one is pulled ``PULL`` of the way towards it each step;
+* the side is the prediction's: it changes when the predicted offset crosses zero, or when
+  e_c exceeds the predicted offset by more than ``FLIP`` (then the estimate is e_c on the
+  other side).
+
+A wrong side shows itself in closed loop: steering towards the path from the wrong side
+moves the payload away, so the prediction shrinks while e_c grows. Without the pull the
+prediction would cross zero and take the other sign, but its size would no longer follow
+e_c; with the pull alone the size is held near e_c and the wrong side locks in (measured
+with a controller steering on the estimate: pull 0.1 failed 3 of 6 validation routes, and
+a start 0.1 m right of a straight path guessed left ended 0.39 m off). The ``FLIP`` gap
+ends that lock; at 6 cm it is above the most by which e_c exceeds the offset on a path of
+0.1 m spacing (half the spacing), so along-track steps between sparse waypoints do not
+flip it. Measured with that controller: the same CTE as when it is told the true side on
+6 validation routes (dense and sparse), the side right 92-100% of the time wherever the
+payload is over 1 cm off, and back within 2.3 cm in 5 s from a start 0.1-0.15 m to either
+side, the side guessed wrong or right. The first step of an episode (the node's previous
+action is all zeros, so nothing is remembered) guesses the side the payload heads away
+from (the sign of -e_h): a guess, but one that mirrors with the world, so a
+mirror-symmetric actor stays exactly symmetric over a whole episode.
+
+Every function works on numpy arrays and on torch tensors (the exported network), so
+training, evaluation and the ONNX compute the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SCALE = 0.5  # v_fx - v_fy = SCALE * estimate; |estimate| <= e_c < 0.5 m (the episode limit)
+SPEED_GAIN = 0.8  # payload sideways speed / (v_e sin(-e_h)): slopes 0.73-0.87 fitted on runs
+PULL = 0.02  # per 50 Hz step, of the estimate's magnitude towards e_c
+FLIP = 0.06  # m: e_c this much over the predicted offset means the side was wrong
+DT = 0.02  # s, the node's period
+# The paper node's inputs this reads (app.task.OBS_NAMES).
+_E_H, _E_C, _V_E, _V_FX, _V_FY = 1, 2, 3, 5, 6
+
+
+def _xp(a):
+    if isinstance(a, np.ndarray):
+        return np
+    import torch
+
+    return torch
+
+
+def remembered(obs):
+    """Last step's estimate, read back from the node's previous (v_fx, v_fy)."""
+    return (obs[..., _V_FX] - obs[..., _V_FY]) / SCALE
+
+
+def side_estimate(obs):
+    """The signed cross-track estimate (m, + left of the path) from the node's 17 inputs."""
+    xp = _xp(obs)
+    z, e_h, v_e = obs[..., _E_C], obs[..., _E_H], obs[..., _V_E]
+    prev = remembered(obs)
+    moved = prev - SPEED_GAIN * DT * v_e * xp.sin(e_h)
+    size = xp.abs(moved)
+    left = moved >= 0
+    flip = z - size > FLIP
+    size = xp.where(size > z, z, xp.where(flip, z, (1.0 - PULL) * size + PULL * z))
+    estimate = xp.where(left != flip, size, -size)
+    first = xp.where(e_h < 0, -z, z)  # no side known yet: an odd guess keeps the mirror
+    return xp.where(prev == 0, first, estimate)
+
+
+def split(half, estimate, limit: float):
+    """(v_fx, v_fy) with ``v_fx + v_fy = 2 half`` and ``v_fx - v_fy = SCALE estimate``, both
+    inside +/-``limit`` (the node's clip, which must not touch the difference): ``half`` is
+    clamped to what the difference leaves."""
+    xp = _xp(half)
+    diff = 0.5 * SCALE * estimate
+    room = limit - xp.abs(diff)
+    half = xp.maximum(xp.minimum(half, room), -room)
+    return half + diff, half - diff

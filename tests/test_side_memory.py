@@ -1,0 +1,210 @@
+"""The side of the path, remembered in the paper node's unused v_fx - v_fy (app/side.py).
+
+The estimate is one function for numpy and torch; it survives the node's clip and comes back
+as the node's inputs 5-6; training's action map and the exported network agree on it; and a
+controller steering on it tracks as well as one told the true side, where the unsigned
+error alone does not bring the pair back from both sides.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from app import paths as P
+from app.control.base import Controller
+from app.control.reactive import ReactiveConfig, reactive_action
+from app.episode import Episode, sim_config_for
+from app.layouts import actor_normalisation, mirror
+from app.rl.env import EnvConfig, VecPathEnv
+from app.rl.routes import VALIDATION, routes
+from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
+from app.side import SCALE, remembered, side_estimate, split
+from app.sim.world import World
+from app.task import (
+    ACTION_LIMITS,
+    PREV_ACTION,
+    TaskConfig,
+    node_action_from_follower_speed,
+    observation_noise,
+    sanitize_action,
+)
+
+
+def _node_like_inputs(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(0.0, 0.1, (n, 17))
+    obs[:, 0] += 0.55
+    obs[:, 2] = np.abs(obs[:, 2])
+    obs[:, 3] = rng.uniform(0.0, 0.5, n)
+    obs[:, 5:7] = rng.uniform(-0.4, 0.4, (n, 2))
+    obs[: n // 8, 5:7] = 0.0  # an episode's first step: the previous action is all zeros
+    return obs
+
+
+def test_the_estimate_is_one_function_for_numpy_and_torch_and_survives_the_nodes_clip():
+    obs = _node_like_inputs(256)
+    est = side_estimate(obs)
+    np.testing.assert_allclose(side_estimate(torch.as_tensor(obs)).numpy(), est, atol=1e-12)
+    assert np.all(np.abs(est) <= obs[:, 2] + 1e-12)  # e_c bounds it
+    first = np.all(obs[:, 5:7] == 0.0, axis=1)
+    np.testing.assert_array_equal(est[first], np.where(obs[first, 1] < 0, -1, 1) * obs[first, 2])
+    half = np.random.default_rng(1).uniform(-0.6, 0.6, len(obs))
+    v_fx, v_fy = split(half, est, float(ACTION_LIMITS[2]))
+    sent = sanitize_action(np.stack([0 * half, 0 * half, v_fx, v_fy, 0 * half], axis=1))
+    after = np.zeros_like(obs)
+    after[:, PREV_ACTION] = sent  # what the node feeds back next step
+    np.testing.assert_allclose(remembered(after), est, atol=1e-12)  # the clip left it alone
+    inside = np.abs(half) <= ACTION_LIMITS[2] - 0.5 * SCALE * np.abs(est)
+    np.testing.assert_allclose((v_fx + v_fy)[inside], 2 * half[inside], atol=1e-12)
+
+
+def test_sensor_noise_leaves_the_previous_action_exact():
+    x = np.tile(np.arange(17.0), (50, 1))
+    noisy = observation_noise(x, 0.1, np.random.default_rng(0), exact=PREV_ACTION)
+    np.testing.assert_array_equal(noisy[:, PREV_ACTION], x[:, PREV_ACTION])
+    assert np.all(noisy[:, :3] != x[:, :3]) and np.all(noisy[:, 8:] != x[:, 8:])
+
+
+def test_training_feeds_the_estimate_to_the_actor_and_back_through_the_sent_action():
+    cfg = EnvConfig(num_envs=3, num_workers=1, layout="paper", follower_action="speed_side",
+                    obs_noise=0.005, action_noise=0.02)
+    env = VecPathEnv(cfg)
+    try:
+        assert env.num_obs == 18
+        obs, _ = env.reset()
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            np.testing.assert_allclose(obs[:, 17], side_estimate(obs[:, :17]), atol=1e-12)
+            act = np.column_stack([np.full(3, 0.3), rng.normal(0, 0.3, 3), np.full(3, 0.3),
+                                   np.zeros(3), rng.normal(0, 0.3, 3)])
+            new, _, _, done, *_ = env.step(act)
+            # The node's next inputs 5-6 carry this step's estimate (noise spares them).
+            kept = ~done
+            np.testing.assert_allclose(remembered(new[kept, :17]), obs[kept, 17], atol=1e-9)
+            obs = new
+    finally:
+        env.close()
+
+
+def _speed_side_actor(seed: int = 0):
+    cfg = TrainConfig(env=EnvConfig(num_envs=2, num_workers=1, layout="paper",
+                                    follower_action="speed_side"),
+                      ppo=PPOConfig(symmetric=True))
+    env = VecPathEnv(cfg.env)
+    try:
+        alg = build_algorithm(RslVecEnv(env, cfg.env.time_limit), cfg)
+    finally:
+        env.close()
+    torch.manual_seed(seed)
+    with torch.no_grad():  # a trained-looking network: perturb every weight
+        for p in alg.actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return alg
+
+
+def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path):
+    from app.rl.policy_export import export
+
+    alg = _speed_side_actor()
+    export(alg, tmp_path, "paper", "speed_side")
+    obs = _node_like_inputs(64, seed=3)
+    est = side_estimate(obs)
+    offset, scale = actor_normalisation("paper", "speed_side")
+    assert len(offset) == 18 and scale[17] == scale[2]
+    with torch.no_grad():  # the network's own output on the 17 and the estimate
+        raw = alg.actor({"policy": torch.as_tensor(np.column_stack([obs, est]),
+                                                   dtype=torch.float32)}).numpy()
+    expected = node_action_from_follower_speed(raw, obs, est)
+    sess = ort.InferenceSession(str(tmp_path / "policy.onnx"))
+    assert [i.shape for i in sess.get_inputs()] == [[1, 17]]  # the node's input, unchanged
+    onnx_out = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
+                               for row in obs])
+    # (float32 in the export, float64 here: a random network's outputs differ by 1e-4.)
+    np.testing.assert_allclose(onnx_out, expected, atol=3e-4)
+    np.testing.assert_allclose((onnx_out[:, 2] - onnx_out[:, 3]) / SCALE, est, atol=2e-6)
+    jit = torch.jit.load(str(tmp_path / "policy.pt"))
+    with torch.no_grad():
+        np.testing.assert_allclose(jit(torch.as_tensor(obs, dtype=torch.float32)).numpy(),
+                                   onnx_out, atol=3e-4)
+    # The estimate and the network mirror with the world (odd inputs flipped, the node's
+    # v_fx and v_fy swapped: their difference is the estimate): the turn rates flip, and so
+    # does what the export writes into v_fx - v_fy. (v_fx + v_fy does not: the node's
+    # formula for the follower is not mirror-symmetric.)
+    m = mirror("paper", "speed_side")
+    mirrored = obs * np.array(m["obs_sign"][:17])
+    mirrored[:, [5, 6]] = obs[:, [6, 5]]
+    np.testing.assert_allclose(side_estimate(mirrored), -est, atol=1e-12)
+    out_m = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
+                            for row in mirrored])
+    np.testing.assert_allclose(out_m[:, [0, 1, 4]], onnx_out[:, [0, 1, 4]] * [1, -1, -1],
+                               atol=3e-4)
+    np.testing.assert_allclose(out_m[:, 2] - out_m[:, 3], -(onnx_out[:, 2] - onnx_out[:, 3]),
+                               atol=2e-6)
+
+
+class _SideController(Controller):
+    """The reactive controller (the 17 inputs only) steering on a side of the path: the true
+    one (``truth``), the estimate carried from step to step as the node would carry it in
+    v_fx - v_fy, or none (the unsigned e_c)."""
+
+    name = "reactive-side"
+
+    def __init__(self, mode: str) -> None:
+        self.mode, self.config = mode, ReactiveConfig()
+        self.right: list[bool] = []
+
+    def reset(self) -> None:
+        self.carried = 0.0
+
+    def act(self, inp):
+        obs, truth = np.array(inp.obs, dtype=float), float(inp.extra[0])
+        side = {"truth": truth, "none": None}.get(self.mode)
+        if self.mode == "estimate":
+            obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
+            side = self.carried = float(side_estimate(obs))
+            if abs(truth) > 0.01:
+                self.right.append(np.sign(side) == np.sign(truth))
+        return reactive_action(np.asarray(inp.obs, dtype=float), self.config, side)
+
+
+def _episode(path, mode: str, start=None):
+    ctrl = _SideController(mode)
+    config = sim_config_for(path, "S1", "mid", 0)
+    if start is not None:
+        config = replace(config, start=start)
+    return Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path)), ctrl
+
+
+@pytest.mark.parametrize("offset", [0.1, -0.1])
+def test_steering_on_the_estimate_brings_the_pair_back_from_either_side(offset):
+    path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
+    episode, _ = _episode(path, "estimate", start=(0.6, offset, 0.0))
+    # Aligned with the path, the first step guesses left: right for +0.1, wrong for -0.1,
+    # which first steers away until the gap between e_c and the estimate flips it.
+    # (The reactive controller is underdamped: it overshoots by 2-3 cm, then settles.)
+    cte = []
+    for _ in range(400):  # 8 s
+        step = episode.step()
+        assert not step.done
+        cte.append(abs(step.result.geo_cte[0]))
+    assert min(cte[150:]) < 0.005 and cte[-1] < 0.03 and max(cte) < 0.25
+    # Steering on the unsigned error alone, the right-hand start goes the wrong way.
+    if offset < 0:
+        episode, _ = _episode(path, "none", start=(0.6, offset, 0.0))
+        worst = max(abs(episode.step().result.geo_cte[0]) for _ in range(200))
+        assert worst > 0.2
+
+
+def test_steering_on_the_estimate_tracks_a_route_as_well_as_the_true_side():
+    name, pts = routes(2, 0, VALIDATION, length=10.0)[1]  # dense turns, never trained on
+    path = P.TrackedPath(pts, name)
+    summary = {}
+    for mode in ("truth", "estimate"):
+        episode, ctrl = _episode(path, mode)
+        summary[mode] = episode.run()
+    assert summary["estimate"]["completed"] and not summary["estimate"]["dropped"]
+    assert summary["estimate"]["cte_rmse"] <= 1.1 * summary["truth"]["cte_rmse"] + 0.002
+    assert np.mean(ctrl.right) > 0.95  # the side, wherever the payload is over 1 cm off
