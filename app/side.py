@@ -14,27 +14,28 @@ The estimate, :func:`side_estimate`, from the 17 inputs alone:
   moving at ``SPEED_GAIN`` x the commanded ego speed along its own heading (``-e_h`` from the
   path): ``x - SPEED_GAIN v_e sin(e_h) dt``;
 * measure: e_c is an upper bound of the true offset (the distance to the nearest waypoint,
-  never less than the distance to the path), so a prediction larger than e_c is cut to it,
-  and a smaller one is pulled ``PULL`` of the way towards it each step;
+  never less than the distance to the path), so a prediction larger than e_c is cut to it;
 * the side is the prediction's: it changes when the predicted offset crosses zero, or when
   e_c exceeds the predicted offset by more than ``FLIP`` (then the estimate is e_c on the
   other side).
 
 A wrong side shows itself in closed loop: steering towards the path from the wrong side
-moves the payload away, so the prediction shrinks while e_c grows. Without the pull the
-prediction would cross zero and take the other sign, but its size would no longer follow
-e_c; with the pull alone the size is held near e_c and the wrong side locks in (measured
-with a controller steering on the estimate: pull 0.1 failed 3 of 6 validation routes, and
-a start 0.1 m right of a straight path guessed left ended 0.39 m off). The ``FLIP`` gap
-ends that lock; at 6 cm it is above the most by which e_c exceeds the offset on a path of
-0.1 m spacing (half the spacing), so along-track steps between sparse waypoints do not
-flip it. Measured with that controller: the same CTE as when it is told the true side on
-6 validation routes (dense and sparse), the side right 92-100% of the time wherever the
-payload is over 1 cm off, and back within 2.3 cm in 5 s from a start 0.1-0.15 m to either
-side, the side guessed wrong or right. The first step of an episode (the node's previous
-action is all zeros, so nothing is remembered) guesses the side the payload heads away
-from (the sign of -e_h): a guess, but one that mirrors with the world, so a
-mirror-symmetric actor stays exactly symmetric over a whole episode.
+moves the payload away, so the prediction shrinks while e_c grows, and their gap grows by
+about twice the sideways distance travelled until it passes ``FLIP``. Nothing else moves
+the estimate towards e_c: a pull of its size towards e_c each step (tried: 2% and 0.5%)
+holds the gap at a level that falls with the speed of the drift, so a policy drifting away
+slowly from a wrong guess never flipped it (measured with the reactive controller steering
+on the estimate at a fifth of its gain: started 0.1 m right of a straight path and guessed
+left, it ended 0.28 m off after 10 s with a 2% pull, 0.036 m and closing without). At 6 cm
+``FLIP`` is above the most by which e_c exceeds the offset between the waypoints of a path
+of 0.1 m spacing (half the spacing). Measured with that controller at its own gain: the
+same CTE as when it is told the true side on two validation routes (dense 0.0483 against
+0.0482, 0.1 m spacing 0.0910 against 0.0907), the side right 95-100% of the time wherever
+the payload is over 1 cm off, and back on a straight path from 0.1 m to either side. The
+first step of an episode (the node's previous action is all zeros, so nothing is
+remembered) guesses the side the payload heads away from (the sign of -e_h): a guess, but
+one that mirrors with the world, so a mirror-symmetric actor stays exactly symmetric over a
+whole episode.
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
@@ -46,7 +47,6 @@ import numpy as np
 
 SCALE = 0.5  # v_fx - v_fy = SCALE * estimate; |estimate| <= e_c < 0.5 m (the episode limit)
 SPEED_GAIN = 0.8  # payload sideways speed / (v_e sin(-e_h)): slopes 0.73-0.87 fitted on runs
-PULL = 0.02  # per 50 Hz step, of the estimate's magnitude towards e_c
 FLIP = 0.06  # m: e_c this much over the predicted offset means the side was wrong
 DT = 0.02  # s, the node's period
 # The paper node's inputs this reads (app.task.OBS_NAMES).
@@ -75,7 +75,7 @@ def side_estimate(obs):
     size = xp.abs(moved)
     left = moved >= 0
     flip = z - size > FLIP
-    size = xp.where(size > z, z, xp.where(flip, z, (1.0 - PULL) * size + PULL * z))
+    size = xp.where((size > z) | flip, z, size)
     estimate = xp.where(left != flip, size, -size)
     first = xp.where(e_h < 0, -z, z)  # no side known yet: an odd guess keeps the mirror
     return xp.where(prev == 0, first, estimate)
