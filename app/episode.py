@@ -17,6 +17,7 @@ from app.metrics import TrackingMetrics
 from app.paths import TrackedPath
 from app.sim.world import SimConfig, StepInfo, World
 from app.task import (
+    PREV_ACTION,
     PathTask,
     StepResult,
     TaskConfig,
@@ -123,7 +124,7 @@ class Episode:
 
     def control_input(self) -> ControlInput:
         sigma = self.task_config.obs_noise
-        obs = observation_noise(self.last.obs[0], sigma, self.rng)
+        obs = observation_noise(self.last.obs[0], sigma, self.rng, exact=PREV_ACTION)
         extra = observation_noise(self.last.extra[0], sigma, self.rng)
         return ControlInput(self.world.time, self.world.planar_poses(), obs, self.path, extra)
 

@@ -131,7 +131,7 @@ def actor_normalisation(layout_name: str, follower_action: str = "relative"
                         ) -> tuple[list[float], list[float]]:
     """(offset, scale) of the network's inputs; the side estimate is scaled as e_c."""
     lay = layout(layout_name)
-    extra = 1 if follower_action == "speed_side" else 0
+    extra = actor_dim(layout_name, follower_action) - lay.dim  # the side estimate, if any
     return list(lay.offset) + [0.0] * extra, list(lay.scale) + [0.05] * extra
 
 

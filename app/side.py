@@ -51,10 +51,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.sim.world import CONTROL_DT
+
 SCALE = 0.5  # v_fx - v_fy = SCALE * estimate; |estimate| <= e_c < 0.5 m (the episode limit)
 SPEED_GAIN = 0.8  # payload sideways speed / (v_e sin(-e_h)): slopes 0.73-0.87 fitted on runs
 FLIP = 0.06  # m: e_c this much over the predicted offset means the side was wrong
-DT = 0.02  # s, the node's period
 # The paper node's inputs this reads (app.task.OBS_NAMES).
 _E_H, _E_C, _V_E, _V_FX, _V_FY = 1, 2, 3, 5, 6
 
@@ -77,7 +78,7 @@ def side_estimate(obs):
     xp = _xp(obs)
     z, e_h, v_e = obs[..., _E_C], obs[..., _E_H], obs[..., _V_E]
     prev = remembered(obs)
-    moved = prev - SPEED_GAIN * DT * v_e * xp.sin(e_h)
+    moved = prev - SPEED_GAIN * CONTROL_DT * v_e * xp.sin(e_h)
     size = xp.abs(moved)
     left = moved >= 0
     flip = z - size > FLIP

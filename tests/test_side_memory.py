@@ -68,6 +68,18 @@ def test_sensor_noise_leaves_the_previous_action_exact():
     assert np.all(noisy[:, :3] != x[:, :3]) and np.all(noisy[:, 8:] != x[:, 8:])
 
 
+def test_the_app_and_eval_add_no_noise_to_the_previous_action_either():
+    path = P.TrackedPath(P.straight(4.0, 0.005), "straight")
+    ctrl = _SideController("none")
+    episode = Episode(World(sim_config_for(path, "S1", "mid", 0)), path, ctrl,
+                      TaskConfig(obs_noise=0.05))
+    for _ in range(5):
+        episode.step(np.array([0.3, 0.1, 0.2, -0.1, 0.0]))
+    given, clean = episode.control_input().obs, episode.last.obs[0]
+    np.testing.assert_array_equal(given[PREV_ACTION], clean[PREV_ACTION])
+    assert np.all(given[:3] != clean[:3])
+
+
 def test_training_feeds_the_estimate_to_the_actor_and_back_through_the_sent_action():
     cfg = EnvConfig(num_envs=3, num_workers=1, layout="paper", follower_action="speed_side",
                     obs_noise=0.005, action_noise=0.02)
