@@ -58,6 +58,8 @@ EXTRA_NAMES = ("signed_cross_track_error",) + tuple(
 ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 
 DISTANCE_LIMITS = (0.5, 1.75)
+FORMATION_DISTANCE = 0.55  # m: the robots' distance at a reset (SimConfig.spacing)
+FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -133,10 +135,17 @@ class TaskConfig:
     action_noise: float = 0.0  # sigma on actions
     time_limit: float = TIME_LIMIT
     reward: str = "paper"  # "paper" (the paper's code) or "precise" (see reward_terms)
+    distance_weight: float = 0.0  # precise only: share of the reward that holds the formation
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
+        w = self.distance_weight
+        if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
+            raise ValueError(f"distance_weight: must be in 0..1, got {w!r}")
+        if w and self.reward != "precise":
+            raise ValueError("distance_weight: the paper's reward is kept exactly; "
+                             "use it with the precise reward")
 
     @classmethod
     def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
@@ -204,7 +213,8 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
 
 
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
-                 prev_action, d_r, dropped, off_path) -> dict[str, np.ndarray]:
+                 prev_action, d_r, dropped, off_path,
+                 distance_weight: float = 0.0) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -220,10 +230,17 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     distance to the polyline, so 0.1 m-spaced paths are not penalised for the paper metric's
     floor), minus 10 on any failure, not clipped. (A single exp(-|e_c| / 0.02) left no
     signal beyond 10 cm, and PPO did not learn to come back to the path.)
+
+    ``distance_weight`` w (precise only) scales the positive part by
+    1 - w + w T_d, T_d = exp(-|d_r - FORMATION_DISTANCE| / 0.03): the robots start 0.55 m
+    apart and fail at 0.5, and without it the reward says nothing of the distance until the
+    failure (policies closed from 0.55 to 0.50 m over 11 s while tracking to a centimetre).
+    ``formation`` (T_d) is logged for both rewards.
     """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
     bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)
     dropped, off_path = np.asarray(dropped, float), np.asarray(off_path, float)
+    formation = np.exp(-np.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
     if kind == "paper":
         track = np.exp(-7.0 * np.abs(e_c)) * np.exp(-3.0 * np.abs(e_h) / np.pi)
         positive = 4.0 * track * v_forward * smooth
@@ -234,15 +251,16 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
         ec, eh = np.abs(geo_cte), np.abs(geo_he)
         track = ((0.5 * np.exp(-ec / 0.02) + 0.3 * np.exp(-ec / 0.1) + 0.2 * np.exp(-ec / 0.3))
                  * (0.5 * np.exp(-eh / 0.05) + 0.5 * np.exp(-eh / 0.3)))
-        positive = 4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
+        positive = (4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
+                    * (1.0 - distance_weight + distance_weight * formation))
         failed = np.maximum.reduce([bad_distance, dropped, off_path])
         penalty = 10.0 * failed
         before_clip = positive - penalty
         total = before_clip
     return {"track": track, "speed": v_forward if kind == "paper" else v_along,
-            "smooth": smooth, "positive": positive, "penalty_bad_distance": bad_distance,
-            "penalty_dropped": dropped, "penalty_off_path": off_path,
-            "before_clip": before_clip, "total": total}
+            "smooth": smooth, "formation": formation, "positive": positive,
+            "penalty_bad_distance": bad_distance, "penalty_dropped": dropped,
+            "penalty_off_path": off_path, "before_clip": before_clip, "total": total}
 
 
 class PathTask:
@@ -313,7 +331,8 @@ class PathTask:
         timeout = np.asarray(time) >= self.config.time_limit
         terms = reward_terms(self.config.reward, e_c=cte, e_h=he, geo_cte=geo_cte,
                              geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,
-                             prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path)
+                             prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path,
+                             distance_weight=self.config.distance_weight)
         if action is not None:
             self.prev_action = act.copy()
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

@@ -175,8 +175,10 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
 
 
 def test_train_flag_errors_are_one_line():
-    for flag, value in (("--seed", "-1"), ("--learner-threads", "0")):
-        proc = subprocess.run([sys.executable, "-m", "app", "train", flag, value], cwd=ROOT,
+    for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
+                        ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper")):
+        proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
+                              cwd=ROOT,
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and flag in proc.stderr
         assert len(proc.stderr.strip().splitlines()[-1]) < 200

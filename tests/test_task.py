@@ -11,6 +11,7 @@ from app.episode import Episode, sim_config_for
 from app.sim.world import World
 from app.task import (
     ACT_DIM,
+    FORMATION_DISTANCE,
     OBS_DIM,
     OBS_NAMES,
     PathTask,
@@ -49,12 +50,12 @@ def test_observation_shape_and_order():
     assert obs[15:17] == pytest.approx([c * dx + s * dy, -s * dx + c * dy])  # fol in ego
 
 
-def _terms(kind, e_c, e_h, v, a, prev, d_r, dropped=False, off=False):
+def _terms(kind, e_c, e_h, v, a, prev, d_r, dropped=False, off=False, distance_weight=0.0):
     return reward_terms(kind, e_c=np.array([e_c]), e_h=np.array([e_h]),
                         geo_cte=np.array([e_c]), geo_he=np.array([e_h]),
                         v_forward=np.array([v]), v_along=np.array([v]), action=a,
                         prev_action=prev, d_r=np.array([d_r]), dropped=np.array([dropped]),
-                        off_path=np.array([off]))
+                        off_path=np.array([off]), distance_weight=distance_weight)
 
 
 def test_paper_reward_matches_hand_computed_value():
@@ -81,6 +82,28 @@ def test_precise_reward_is_steep_at_the_centimetre_scale_and_keeps_penalties():
     assert total("precise", 0.01) > total("precise", 0.02) > total("precise", 0.05)
     # Failures cost, unclipped.
     assert _terms("precise", 0.0, 0.0, 0.4, a, a, 0.6, dropped=True)["total"][0] < -5
+
+
+def test_distance_weight_holds_the_formation_in_the_precise_reward_only():
+    a = np.zeros((1, 5))
+    def total(d_r, w):
+        return _terms("precise", 0.01, 0.02, 0.4, a, a, d_r, distance_weight=w)["total"][0]
+    # At the start distance the term costs nothing; closing towards the 0.5 m failure costs
+    # more the closer it gets (2 cm off: about half the weight), and w = 0 ignores it.
+    assert total(FORMATION_DISTANCE, 0.25) == pytest.approx(total(FORMATION_DISTANCE, 0.0))
+    assert total(0.53, 0.0) == pytest.approx(total(FORMATION_DISTANCE, 0.0))
+    lost = 1 - total(0.53, 0.25) / total(FORMATION_DISTANCE, 0.25)
+    assert lost == pytest.approx(0.25 * (1 - math.exp(-0.02 / 0.03)))
+    assert total(0.58, 0.25) < total(0.56, 0.25) < total(FORMATION_DISTANCE, 0.25)
+    with pytest.raises(ValueError, match="distance_weight"):
+        TaskConfig(reward="paper", distance_weight=0.2)
+    with pytest.raises(ValueError, match="distance_weight"):
+        TaskConfig(reward="precise", distance_weight=1.5)
+    # The training env passes it to the task.
+    from app.rl.env import EnvConfig, WorldBatch
+    env = EnvConfig(num_envs=2, num_workers=1, distance_weight=0.3,
+                    paths=[("s", P.straight(5.0, 0.005))])
+    assert WorldBatch(env, np.arange(2)).task.config.distance_weight == 0.3
 
 
 def test_one_action_pipeline_previous_action_is_what_was_sent():

@@ -29,6 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
                    help="the actor's inputs: the paper node's 17, or 'preview' (26)")
     p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
+    p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
+                   help="precise reward: this share of it (0..1) holds the robots' distance "
+                        "near the 0.55 m they start at (app/task.py reward_terms)")
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
@@ -76,7 +79,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
-                      layout=args.layout, reward=args.reward, obs_noise=args.obs_noise,
+                      layout=args.layout, reward=args.reward,
+                      distance_weight=args.distance_weight, obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, **straight_task),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
@@ -106,6 +110,11 @@ def main(argv: list[str]) -> int:
             mirror(args.layout, args.follower_action)
         except ValueError as exc:
             p.error(f"--symmetric: {exc}")
+    if not 0.0 <= args.distance_weight <= 1.0:
+        p.error("--distance-weight: must be in 0..1")
+    if args.distance_weight and args.reward != "precise":
+        p.error("--distance-weight: for --reward precise only (the paper's reward is kept "
+                "exactly)")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
