@@ -101,6 +101,8 @@ class Episode:
         s = self.world.state()
         self.last = self.task.reset(self.world.planar_poses()[None], np.array([s.payload[2]]))
         self.metrics.reset()
+        d_r = float(self.last.obs[0, 0])
+        self.distance_range = [d_r, d_r]  # the robots' distance, lowest and highest so far
         self.steps = 0
         self.controller.reset()
 
@@ -142,6 +144,8 @@ class Episode:
         self.steps += 1
         self.metrics.add(s.time, float(r.paper_cte[0]), float(r.paper_he[0]),
                          float(r.geo_cte[0]), float(r.geo_he[0]))
+        d_r, span = float(r.obs[0, 0]), self.distance_range
+        span[0], span[1] = min(span[0], d_r), max(span[1], d_r)
         done = bool(r.done[0]) or s.dropped
         step = EpisodeStep(info, r, sent, done)
         for listener in list(self.listeners):
@@ -166,6 +170,8 @@ class Episode:
             off_path=bool(r.off_path[0]),
             bad_distance=bool(r.bad_distance[0]),
             timeout=bool(r.timeout[0]),
+            robot_distance_min=round(self.distance_range[0], 4),
+            robot_distance_max=round(self.distance_range[1], 4),
             sim_time_s=round(self.world.time, 3),
             steps=self.steps,
         )

@@ -255,3 +255,17 @@ def test_a_joined_path_refuses_queries_without_parts():
     # A part's own waypoints only, even where another part's are nearer.
     far = joined.nearest_index(np.array([[2.9, 0.0]]), part=[0])
     assert far[0] == joined.part_stop[0] - 1
+
+
+def test_episode_summary_reports_the_robot_distance_range():
+    """eval's JSON (and validation's records) say how close the robots came, the failure
+    the formation term is for: the follower held back opens the distance."""
+    path = P.TrackedPath(P.straight(5.0, 0.005))
+    ep = Episode(World(sim_config_for(path)), path, IdleController())
+    start = float(ep.last.obs[0, 0])
+    for _ in range(50):  # 1 s: the ego at 0.3 m/s, the follower at 0.1 (in the ego frame)
+        ep.step(command=[0.3, 0.0, 0.1, 0.0, 0.0])
+    out = ep.summary()
+    assert out["robot_distance_min"] == pytest.approx(start, abs=0.01)
+    assert out["robot_distance_max"] > start + 0.1
+    assert out["robot_distance_max"] == pytest.approx(float(ep.last.obs[0, 0]), abs=1e-3)

@@ -125,6 +125,8 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
         "cte_max_u_turn_right": turn_max("right"),
         "cte_max": float(max(r["cte_max"] for r in results)),
         "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
+        "robot_distance_min": float(min(r["robot_distance_min"] for r in results)),
+        "robot_distance_max": float(max(r["robot_distance_max"] for r in results)),
     }
     summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
     summary["results"] = results
