@@ -35,7 +35,7 @@ import numpy as np
 from app import geometry
 from app.paths import TrackedPath
 from app.side import split
-from app.sim.world import ACTION_LIMITS, DROP_Z
+from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
 
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
@@ -58,7 +58,7 @@ EXTRA_NAMES = ("signed_cross_track_error",) + tuple(
 ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 
 DISTANCE_LIMITS = (0.5, 1.75)
-FORMATION_DISTANCE = 0.55  # m: the robots' distance at a reset (SimConfig.spacing)
+FORMATION_DISTANCE = SimConfig.spacing  # m: the robots' distance at a reset (0.55)
 FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
@@ -232,9 +232,10 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     signal beyond 10 cm, and PPO did not learn to come back to the path.)
 
     ``distance_weight`` w (precise only) scales the positive part by
-    1 - w + w T_d, T_d = exp(-|d_r - FORMATION_DISTANCE| / 0.03): the robots start 0.55 m
-    apart and fail at 0.5, and without it the reward says nothing of the distance until the
-    failure (policies closed from 0.55 to 0.50 m over 11 s while tracking to a centimetre).
+    1 - w + w T_d, T_d = exp(-|d_r - FORMATION_DISTANCE| / FORMATION_SCALE) (0.03 m): the
+    robots start 0.55 m apart and fail at 0.5, and without it the reward says nothing of the
+    distance until the failure (policies closed from 0.55 to 0.50 m over 11 s while
+    tracking to a centimetre).
     ``formation`` (T_d) is logged for both rewards.
     """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))

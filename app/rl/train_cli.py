@@ -14,7 +14,7 @@ from app.rl import train as T
 from app.rl.env import EnvConfig
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
-from app.task import FOLLOWER_ACTIONS, REWARDS
+from app.task import FOLLOWER_ACTIONS, REWARDS, TaskConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -110,11 +110,10 @@ def main(argv: list[str]) -> int:
             mirror(args.layout, args.follower_action)
         except ValueError as exc:
             p.error(f"--symmetric: {exc}")
-    if not 0.0 <= args.distance_weight <= 1.0:
-        p.error("--distance-weight: must be in 0..1")
-    if args.distance_weight and args.reward != "precise":
-        p.error("--distance-weight: for --reward precise only (the paper's reward is kept "
-                "exactly)")
+    try:  # the task's own check of the weight and the reward it goes with
+        TaskConfig(reward=args.reward, distance_weight=args.distance_weight)
+    except ValueError as exc:
+        p.error(f"--distance-weight: {str(exc).split(': ', 1)[1]}")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
