@@ -93,6 +93,32 @@ def test_failure_is_terminal_not_a_time_out():
     assert rew[done][0] < 0  # the precise reward's failure penalty is not clipped away
 
 
+def test_training_bumps_lie_across_the_path_ahead_and_change_each_episode():
+    cfg = EnvConfig(num_envs=6, num_workers=1, bump_fraction=1.0, time_limit=0.3, **QUIET)
+    batch = WorldBatch(cfg, np.arange(6))
+    batch.reset_all()
+    first = []
+    for i, world in enumerate(batch.worlds):
+        path = batch.path_objs[batch.path_of[i]]
+        assert 1 <= len(world.bumps) <= 2
+        for b in world.bumps.values():
+            lo, hi = cfg.bump_height
+            assert lo <= b.height <= hi and 0.8 <= b.length <= 1.6
+            s_bump = path.s[path.nearest_index(np.array([[b.x, b.y]]))[0]]
+            s_start = path.s[path.nearest_index(batch.poses[i, 2:3, :2])[0]]
+            assert 0.2 < s_bump - s_start < 4.4 or s_bump >= path.length - 0.01
+        first.append(sorted((b.x, b.y) for b in world.bumps.values()))
+    drive = np.tile([0.3, 0.0, 0.3, 0.0, 0.0], (6, 1))
+    for _ in range(15):  # 0.3 s: every episode times out and restarts with new bumps
+        batch.step(drive)
+    again = [sorted((b.x, b.y) for b in w.bumps.values()) for w in batch.worlds]
+    assert all(a != b for a, b in zip(first, again, strict=True))
+    # Without the flag no world has a bump.
+    plain = WorldBatch(EnvConfig(num_envs=6, num_workers=1, **QUIET), np.arange(6))
+    plain.reset_all()
+    assert not any(w.bumps for w in plain.worlds)
+
+
 def one_ppo_iteration(venv: RslVecEnv, alg) -> None:
     """A rollout of num_steps_per_env steps and one PPO update."""
     obs = venv.get_observations()
@@ -176,7 +202,8 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
 
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
-                        ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper")):
+                        ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
+                        ("--bumps", "1.5"), ("--bumps", "nan")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

@@ -426,6 +426,43 @@ def test_leg_height_changes_to_any_height_stay_stable(start):
         assert abs(world.state().leg_lengths[0] - target).max() < 0.005
 
 
+def _hanging_leg_blowups(model) -> int:
+    """Lift the follower clear of the ground and step its left leg's servo targets over
+    the whole range, as the roll levelling does with a wheel lifted by a bump; count the
+    cases MuJoCo flags unstable (a huge acceleration) within 0.3 s."""
+    import mujoco
+
+    rest = World().data
+    z = model.jnt_qposadr[model.joint("follower/z").id]
+    acts = [model.actuator(f"follower/{j}_left").id for j in ("hip", "knee")]
+    blowups = 0
+    for hip in np.linspace(-1.0, 2.0, 7):
+        for knee in np.linspace(-3.5, 1.5, 7):
+            data = mujoco.MjData(model)
+            data.qpos[:], data.ctrl[:] = rest.qpos, rest.ctrl
+            data.qpos[z] += 0.5
+            data.ctrl[acts] = hip, knee
+            for _ in range(60):
+                mujoco.mj_step(model, data)
+                if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+                    blowups += 1
+                    break
+    return blowups
+
+
+def test_a_leg_in_the_air_stays_stable():
+    """Regression: a wheel lifted off the ground left a leg mode of almost no inertia, and
+    its saturated servo blew the physics up (qvel 1.8e3 within 20 ms; a policy on a bump).
+    The motors' rotor inertia (armature) on hip and knee is what holds it."""
+    model = World().model
+    legs = [model.jnt_dofadr[model.joint(f"{r}/{j}_{s}").id]
+            for r in scene.ROBOTS for j in ("hip", "knee") for s in ("left", "right")]
+    assert np.all(model.dof_armature[legs] == scene.LEG_ARMATURE)
+    assert _hanging_leg_blowups(model) == 0
+    model.dof_armature[legs] = 0.0  # the check itself catches the instability
+    assert _hanging_leg_blowups(model) > 0
+
+
 def test_the_mouse_spring_belongs_to_the_world():
     world = World()
     m, d = world.model, world.data

@@ -41,6 +41,11 @@ VISUAL_GROUP, COLLISION_GROUP = 2, 3
 BIT_WORLD, BIT_WHEEL, BIT_TORSO, BIT_BAR, BIT_PAYLOAD = 1, 2, 4, 8, 16
 
 LEG_KP, LEG_KV, LEG_TORQUE = 1000.0, 100.0, 80.0
+# Rotor inertia of the hip and knee motors (kg m^2), reflected onto the joint. Without it a
+# leg off the ground (one wheel lifted by a bump while the roll levelling moves its targets)
+# has a mode of almost no inertia: its servo, saturated at LEG_TORQUE, drove it unstable
+# within 20 ms (qvel 1.8e3, then NaN) at the 5 ms step. 0.001 already cures it.
+LEG_ARMATURE = 0.005
 WHEEL_KV, WHEEL_TORQUE = 6.0, 15.0
 
 BUMP_POOL = 8
@@ -146,6 +151,7 @@ def _robot_spec() -> mujoco.MjSpec:
             act.set_to_position(kp=LEG_KP, kv=LEG_KV)
             act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
             act.forcerange = [-LEG_TORQUE, LEG_TORQUE]
+            spec.joint(f"{joint}_{side}").armature = LEG_ARMATURE
         act = spec.add_actuator(name=f"wheel_{side}", target=f"wheel_{side}",
                                 trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_velocity(kv=WHEEL_KV)

@@ -82,6 +82,10 @@ class EnvConfig:
     robot_offset: float = 0.04  # m, each robot's own start offset
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
     time_limit: float = 60.0
+    # Bumps: this share of episodes gets 1-2 bumps across the path ahead of its start
+    # (heights bump_height, as the app's bump tool and Table II place them).
+    bump_fraction: float = 0.0
+    bump_height: tuple[float, float] = (0.01, 0.045)
     seed: int = 0
     backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
     # "relative": the policy outputs the follower's twist relative to the ego (v_fx, v_fy,
@@ -130,7 +134,8 @@ class WorldBatch:
         self.ep_terms = np.zeros((self.n, len(TERM_NAMES)))
 
     # -- randomisation ---------------------------------------------------------------------
-    def _random_config(self, i: int) -> SimConfig:
+    def _random_config(self, i: int) -> tuple[float, SimConfig]:
+        """The start's arc length and a random world for env ``i``."""
         c, rng = self.config, self.rng
         path = self.path_objs[self.path_of[i]]
         s0 = rng.uniform(0.0, max(0.0, path.length - c.end_margin))
@@ -140,7 +145,7 @@ class WorldBatch:
         base = (1.75, 0.14, 0.06) if rng.random() >= c.s2_fraction else (1.0, 0.08, 0.2)
         size = tuple(float(v * rng.uniform(1 - c.size_jitter, 1 + c.size_jitter)) for v in base)
         ro = c.robot_offset
-        return SimConfig(
+        return s0, SimConfig(
             payload="S1", payload_size=size, payload_mass=float(rng.uniform(*c.payload_mass)),
             payload_friction=float(rng.uniform(*c.payload_friction)),
             height=float(rng.uniform(*c.leg_height)),
@@ -151,6 +156,19 @@ class WorldBatch:
             follower_offset=(float(rng.uniform(-ro, 0.0)), float(rng.uniform(-ro, ro))),
             actuator_delay=float(rng.choice([0.0, 0.005, 0.01, 0.015, 0.02])),
             seed=int(rng.integers(1 << 31)))
+
+    def _random_bumps(self, i: int, s0: float) -> None:
+        """With probability ``bump_fraction``, one or two bumps across env ``i``'s path
+        0.5-4 m ahead of the start, each of random height, length and skew."""
+        c, rng, world = self.config, self.rng, self.worlds[i]
+        world.clear_bumps()
+        if c.bump_fraction <= 0.0 or rng.random() >= c.bump_fraction:
+            return  # no draw at all without bumps: the other draws stay as they were
+        path = self.path_objs[self.path_of[i]]
+        for _ in range(int(rng.integers(1, 3))):
+            x, y, yaw = path.pose_at(min(s0 + rng.uniform(0.5, 4.0), path.length))
+            world.add_bump(x, y, yaw + rng.uniform(-0.3, 0.3), rng.uniform(*c.bump_height),
+                           rng.uniform(0.8, 1.6))
 
     def _read(self, rows, qpos: np.ndarray | None = None) -> None:
         """Poses, payload height and time of worlds ``rows`` (from their ``qpos`` rows,
@@ -171,7 +189,9 @@ class WorldBatch:
 
     def _reset_envs(self, local: np.ndarray) -> None:
         for i in local:
-            self.worlds[i].reset(self._random_config(int(i)))
+            s0, config = self._random_config(int(i))
+            self.worlds[i].reset(config)
+            self._random_bumps(int(i), s0)
         self._read(local)
         self.ep_return[local] = 0.0
         self.ep_length[local] = 0.0

@@ -32,6 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
                    help="precise reward: this share of it (0..1) holds the robots' distance "
                         "near the 0.55 m they start at (app/task.py reward_terms)")
+    p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
+                   help="this share (0..1) of training episodes gets one or two bumps across "
+                        "the path ahead (1-4.5 cm high, like the app's bump tool)")
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
@@ -80,7 +83,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward,
-                      distance_weight=args.distance_weight, obs_noise=args.obs_noise,
+                      distance_weight=args.distance_weight, bump_fraction=args.bumps,
+                      obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, **straight_task),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
@@ -114,6 +118,8 @@ def main(argv: list[str]) -> int:
         TaskConfig(reward=args.reward, distance_weight=args.distance_weight)
     except ValueError as exc:
         p.error(f"--distance-weight: {str(exc).split(': ', 1)[1]}")
+    if not 0.0 <= args.bumps <= 1.0:  # also refuses nan
+        p.error("--bumps: must be a share in 0..1")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
