@@ -41,15 +41,20 @@ def sim_config_for(path: TrackedPath, payload: str = "S1", height: float | str =
                      start=path.start_pose(), seed=seed, **overrides).validate()
 
 
-def place_bumps(world: World, path: TrackedPath, layout: str,
+def place_bumps(world: World, path: TrackedPath, layout,
                 height: float = BUMP_HEIGHT) -> list[int]:
-    """Bumps across the path at the layout's arc lengths (wide enough for both wheels)."""
-    if layout not in BUMP_LAYOUTS:
-        raise ValueError(f"bumps: expected one of {', '.join(BUMP_LAYOUTS)}, got {layout!r}")
+    """Bumps across the path (wide enough for both wheels): a layout name of
+    :data:`BUMP_LAYOUTS` (its arc lengths, ``height`` each), or a sequence of
+    (arc length, height, skew) triples, the skew (rad) turning a bump off square."""
+    if isinstance(layout, str):
+        if layout not in BUMP_LAYOUTS:
+            raise ValueError(f"bumps: expected one of {', '.join(BUMP_LAYOUTS)}, "
+                             f"got {layout!r}")
+        layout = [(s, height, 0.0) for s in BUMP_LAYOUTS[layout]]
     ids = []
-    for s in BUMP_LAYOUTS[layout]:
+    for s, h, skew in layout:
         x, y, yaw = path.pose_at(min(s, path.length))
-        ids.append(world.add_bump(x, y, yaw, height, 1.2))
+        ids.append(world.add_bump(x, y, yaw + skew, h, 1.2))
     return ids
 
 

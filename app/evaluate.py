@@ -60,10 +60,11 @@ def make_controller(name: str, path: TrackedPath | None = None, policy: str | No
 
 
 def run_episode(path: TrackedPath, controller: Controller, payload: str = "S1",
-                height: str | float = "max", bumps: str = "none", seed: int = 0,
+                height: str | float = "max", bumps="none", seed: int = 0,
                 recorder=None) -> dict:
     """Run one episode; :class:`~app.cli.SimulationFailed` if the physics fails (the
-    world's NaN check) or the pair leaves the simulated world."""
+    world's NaN check) or the pair leaves the simulated world. ``bumps``: a layout name,
+    or (arc length, height, skew) triples (:func:`~app.episode.place_bumps`)."""
     try:
         check_world(path)
     except OutsideWorld as exc:

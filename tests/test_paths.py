@@ -498,5 +498,38 @@ def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     eight = paths.TrackedPath(dict(kinds)["kind_figure_eight_1m"])
     near = eight.s[np.hypot(*eight.points.T) < 0.01]
     assert near.max() - near.min() > 5.0
-    r = _run(("baseline", "short", paths.straight(2.0, 0.005), "S1", "mid"))
+    r = _run(("baseline", "short", paths.straight(2.0, 0.005), "S1", "mid", "none"))
     assert r["controller"] == "baseline" and r["completed"] and not r["dropped"]
+
+
+def test_the_bump_set_puts_bumps_where_it_says():
+    """``app.rl.validate --bumps``: Table II's layouts, a bump in the middle of the U-turn's
+    arc, skewed bumps of three heights on a route of the test stream; each bump lies across
+    the path at its arc length, and an episode over one is run and recorded."""
+    from app.episode import BUMP_LAYOUTS, place_bumps
+    from app.rl.routes import TEST, routes
+    from app.rl.validate import _run, bump_cases
+    from app.sim.world import World
+
+    cases = bump_cases()
+    assert [b for _, _, b in cases[:2]] == ["single", "dual"]
+    assert cases[3][0] == f"bumps_{routes(1, 0, TEST, length=10.0)[0][0]}"
+    for name, pts, layout in cases:
+        path = paths.TrackedPath(pts, name)
+        world = World()
+        ids = place_bumps(world, path, layout)
+        triples = ([(s, 0.03, 0.0) for s in BUMP_LAYOUTS[layout]] if isinstance(layout, str)
+                   else layout)
+        assert len(ids) == len(triples)
+        for i, (s, height, skew) in zip(ids, triples, strict=True):
+            b = world.bumps[i]
+            x, y, yaw = path.pose_at(s)
+            assert (b.x, b.y, b.height) == pytest.approx((x, y, height))
+            assert b.yaw == pytest.approx(yaw + skew)
+    turn = paths.TrackedPath(cases[2][1])
+    (s_turn, _, _), = cases[2][2]
+    assert abs(paths.curvature(turn.points)[np.searchsorted(turn.s, s_turn)]) == \
+        pytest.approx(1 / 0.8, rel=0.02)
+    r = _run(("baseline", "bumped", paths.straight(3.0, 0.005), "S1", "max",
+              [(1.2, 0.02, 0.2)]))
+    assert r["completed"] and r["bumps"] == [(1.2, 0.02, 0.2)]

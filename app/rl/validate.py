@@ -9,7 +9,10 @@ mean of CTE RMSE / 0.025 + HE RMSE / 0.05 (the issue's bars).
 
 ``--kinds`` runs a third set instead: kinds of path the route generator does not make at
 all (:func:`kind_paths`), to see whether a policy tracks what users draw rather than what
-it was trained on. ``baseline`` as a target runs the classical baseline on the same set.
+it was trained on. ``--bumps`` runs bumps (:func:`bump_cases`): Table II's straight with
+its single and dual bumps, a bump in the middle of a 0.8 m U-turn, and three skewed bumps
+of different heights along a held-out route. ``baseline`` as a target runs the classical
+baseline on the same set.
 """
 
 from __future__ import annotations
@@ -81,55 +84,86 @@ def kind_paths() -> list[tuple[str, np.ndarray]]:
             ("kind_drawn_a_sparse", P.resample(drawn_a, 0.1))]
 
 
+def bump_cases() -> list[tuple[str, np.ndarray, object]]:
+    """(name, points, bumps) of the bump set: the straight 5 m of Table II with its single
+    and dual 3 cm bumps; a 3 cm bump across the middle of a left 0.8 m U-turn (one wheel
+    lifted while the pair turns); a route of the test stream with bumps of 2, 3.5 and 4.5
+    cm, skewed by up to 0.3 rad. No bump set is ever used to choose a checkpoint."""
+    from app.evaluate import BUMP_PATH
+
+    straight = P.TrackedPath.from_file(BUMP_PATH).points
+    turn = u_turn()
+    ((route_name, route),) = routes(1, 0, TEST, length=10.0)
+    return [("bumps_single", straight, "single"), ("bumps_dual", straight, "dual"),
+            ("bumps_u_turn_0.8m", turn, [(1.5 + math.pi * 0.8 / 2, 0.03, 0.0)]),
+            (f"bumps_{route_name}", route,
+             [(2.5, 0.02, 0.3), (5.0, 0.035, -0.2), (7.5, 0.045, 0.1)])]
+
+
 def _run(job) -> dict:
-    policy, name, pts, payload, height = job
+    policy, name, pts, payload, height, bumps = job
+    from app.cli import SimulationFailed
     from app.control.policy import PolicyController
     from app.evaluate import make_controller, run_episode
 
     path = P.TrackedPath(pts, name)
     ctrl = (make_controller("baseline", path) if policy == "baseline"
             else PolicyController.load(policy))
-    r = run_episode(path, ctrl, payload, height)
-    r.update(path=name, spacing=path.spacing)
+    try:
+        r = run_episode(path, ctrl, payload, height, bumps)
+    except SimulationFailed as exc:  # counted as a failed episode, not a crash of the set
+        r = {"completed": False, "dropped": False, "physics_failed": str(exc)}
+    r.update(path=name, spacing=path.spacing, payload=payload, height=height)
     return r
 
 
 def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
-             kinds: bool = False) -> dict:
+             kinds: bool = False, bumps: bool = False) -> dict:
     """The summary of ``policy`` (a .pt file, or ``baseline``) on the validation set (the
-    test set with ``test``, :func:`kind_paths` with ``kinds``), every path at both heights
-    with S1 and S2."""
-    paths = kind_paths() if kinds else validation_paths(count, test)
-    jobs = [(policy, name, pts, pl, h) for name, pts in paths for pl, h in CASES]
+    test set with ``test``, :func:`kind_paths` with ``kinds``, :func:`bump_cases` with
+    ``bumps``), every path at both heights with S1 and S2. Metrics are over the episodes
+    the physics completed; ``physics_failed`` counts the others."""
+    cases = (bump_cases() if bumps else
+             [(name, pts, "none") for name, pts in (kind_paths() if kinds
+                                                    else validation_paths(count, test))])
+    jobs = [(policy, name, pts, pl, h, b) for name, pts, b in cases for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
-        results = pool.map(_run, jobs)
+        everything = pool.map(_run, jobs)
+    results = [r for r in everything if "physics_failed" not in r]
     dense = [r for r in results if r["spacing"] < 0.05]
     sparse = [r for r in results if r["spacing"] >= 0.05]
     turns = [r for r in results if "u_turn" in r["path"]]
 
+    def over(rows: list[dict], key: str, how=np.mean) -> float | None:
+        return float(how([r[key] for r in rows])) if rows else None
+
     def turn_max(side: str | None) -> float | None:
-        rows = [r["cte_max"] for r in turns
-                if side is None or ("_right" in r["path"]) == (side == "right")]
-        return float(max(rows)) if rows else None
+        return over([r for r in turns
+                     if side is None or ("_right" in r["path"]) == (side == "right")],
+                    "cte_max", np.max)
 
     summary = {
-        "policy": policy, "set": "kinds" if kinds else "test" if test else "validation",
-        "episodes": len(results),
+        "policy": policy,
+        "set": "bumps" if bumps else "kinds" if kinds else "test" if test else "validation",
+        "episodes": len(everything),
         "dropped": sum(r["dropped"] for r in results),
         "completed": sum(r["completed"] for r in results),
-        "cte_rmse_dense": float(np.mean([r["cte_rmse"] for r in dense])) if dense else None,
-        "cte_rmse_sparse": float(np.mean([r["cte_rmse"] for r in sparse])) if sparse else None,
-        "he_rmse": float(np.mean([r["he_rmse"] for r in results])),
+        "physics_failed": len(everything) - len(results),
+        "cte_rmse_dense": over(dense, "cte_rmse"),
+        "cte_rmse_sparse": over(sparse, "cte_rmse"),
+        "he_rmse": over(results, "he_rmse"),
         "cte_max_u_turn": turn_max(None),
         "cte_max_u_turn_left": turn_max("left"),
         "cte_max_u_turn_right": turn_max("right"),
-        "cte_max": float(max(r["cte_max"] for r in results)),
-        "worst_cte_rmse_dense": float(max(r["cte_rmse"] for r in dense)) if dense else None,
-        "robot_distance_min": float(min(r["robot_distance_min"] for r in results)),
-        "robot_distance_max": float(max(r["robot_distance_max"] for r in results)),
+        "cte_max": over(results, "cte_max", np.max),
+        "worst_cte_rmse_dense": over(dense, "cte_rmse", np.max),
+        "robot_distance_min": over(results, "robot_distance_min", np.min),
+        "robot_distance_max": over(results, "robot_distance_max", np.max),
     }
-    summary["score"] = (summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
-    summary["results"] = results
+    known = summary["cte_rmse_dense"] is not None and summary["he_rmse"] is not None
+    summary["score"] = ((summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
+                        if known else math.inf)
+    summary["results"] = everything
     return summary
 
 
@@ -147,9 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kinds", action="store_true",
                    help="path kinds the route generator does not make (figure-eight, "
                         "zig-zag, hairpins, a quick lane change, drawn paths)")
+    p.add_argument("--bumps", action="store_true",
+                   help="bumps: Table II's straight (single, dual), a bump in a U-turn, "
+                        "skewed bumps along a held-out route")
     args = p.parse_args(argv)
-    if args.test and args.kinds:
-        p.error("--test and --kinds are two different sets: give one")
+    if args.test + args.kinds + args.bumps > 1:
+        p.error("--test, --kinds and --bumps are different sets: give one")
     files: list[Path] = []
     for t in map(Path, args.targets):
         if str(t) == "baseline":
@@ -164,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
             files.append(t)
     best = None
     for f in files:
-        s = validate(str(f), args.count, args.workers, args.test, args.kinds)
+        s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
         ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
