@@ -103,7 +103,7 @@ def test_training_bumps_lie_across_the_path_ahead_and_change_each_episode():
         assert 1 <= len(world.bumps) <= 2
         for b in world.bumps.values():
             lo, hi = cfg.bump_height
-            assert lo <= b.height <= hi and 0.8 <= b.length <= 1.6
+            assert lo <= b.height <= hi and 1.2 <= b.length <= 2.0
             s_bump = path.s[path.nearest_index(np.array([[b.x, b.y]]))[0]]
             s_start = path.s[path.nearest_index(batch.poses[i, 2:3, :2])[0]]
             assert 0.2 < s_bump - s_start < 4.4 or s_bump >= path.length - 0.01

@@ -82,10 +82,14 @@ class EnvConfig:
     robot_offset: float = 0.04  # m, each robot's own start offset
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
     time_limit: float = 60.0
-    # Bumps: this share of episodes gets 1-2 bumps across the path ahead of its start
-    # (heights bump_height, as the app's bump tool and Table II place them).
+    # Bumps: this share of episodes gets 1-2 bumps across the path ahead of its start, 1.2-2
+    # m long (Table II's are 1.2 m), so that both wheels meet the rounded top, not the end.
+    # 1-4.5 cm with 0.3 rad of skew and 0.8 m lengths was too much: with half the episodes
+    # bumped, success plateaued at 0.4-0.57 over 350 iterations (the shipped preview policy
+    # completes 19% of such episodes, 57% of 1-3 cm square ones).
     bump_fraction: float = 0.0
-    bump_height: tuple[float, float] = (0.01, 0.045)
+    bump_height: tuple[float, float] = (0.01, 0.03)
+    bump_skew: float = 0.15  # rad, off square across the path
     seed: int = 0
     backend: str = "mujoco"  # or "warp": app/sim/warp_backend.py (the [gpu] extra)
     # "relative": the policy outputs the follower's twist relative to the ego (v_fx, v_fy,
@@ -167,8 +171,9 @@ class WorldBatch:
         path = self.path_objs[self.path_of[i]]
         for _ in range(int(rng.integers(1, 3))):
             x, y, yaw = path.pose_at(min(s0 + rng.uniform(0.5, 4.0), path.length))
-            world.add_bump(x, y, yaw + rng.uniform(-0.3, 0.3), rng.uniform(*c.bump_height),
-                           rng.uniform(0.8, 1.6))
+            world.add_bump(x, y, yaw + rng.uniform(-c.bump_skew, c.bump_skew),
+                           rng.uniform(*c.bump_height),
+                           rng.uniform(1.2, 2.0))
 
     def _read(self, rows, qpos: np.ndarray | None = None) -> None:
         """Poses, payload height and time of worlds ``rows`` (from their ``qpos`` rows,

@@ -135,6 +135,7 @@ def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
         "layout": lay,
         "reward": config["env"]["reward"],
         "reward_distance_weight": config["env"].get("distance_weight", 0.0),
+        "training_bump_share": config["env"].get("bump_fraction", 0.0),
         "action": list(ACTION_NAMES),
         "action_limits": ACTION_LIMITS.tolist(),
         "action_notes": "ego body twist (m/s, rad/s) and the follower's twist in the ego "

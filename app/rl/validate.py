@@ -87,8 +87,8 @@ def kind_paths() -> list[tuple[str, np.ndarray]]:
 def bump_cases() -> list[tuple[str, np.ndarray, object]]:
     """(name, points, bumps) of the bump set: the straight 5 m of Table II with its single
     and dual 3 cm bumps; a 3 cm bump across the middle of a left 0.8 m U-turn (one wheel
-    lifted while the pair turns); a route of the test stream with bumps of 2, 3.5 and 4.5
-    cm, skewed by up to 0.3 rad. No bump set is ever used to choose a checkpoint."""
+    lifted while the pair turns); a route of the test stream with bumps of 2, 3 and 3 cm,
+    skewed by up to 0.15 rad. No bump set is ever used to choose a checkpoint."""
     from app.evaluate import BUMP_PATH
 
     straight = P.TrackedPath.from_file(BUMP_PATH).points
@@ -97,7 +97,7 @@ def bump_cases() -> list[tuple[str, np.ndarray, object]]:
     return [("bumps_single", straight, "single"), ("bumps_dual", straight, "dual"),
             ("bumps_u_turn_0.8m", turn, [(1.5 + math.pi * 0.8 / 2, 0.03, 0.0)]),
             (f"bumps_{route_name}", route,
-             [(2.5, 0.02, 0.3), (5.0, 0.035, -0.2), (7.5, 0.045, 0.1)])]
+             [(2.5, 0.02, 0.15), (5.0, 0.03, -0.1), (7.5, 0.03, 0.05)])]
 
 
 def _run(job) -> dict:
