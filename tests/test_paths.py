@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -530,6 +532,10 @@ def test_the_bump_set_puts_bumps_where_it_says():
     (s_turn, _, _), = cases[2][2]
     assert abs(paths.curvature(turn.points)[np.searchsorted(turn.s, s_turn)]) == \
         pytest.approx(1 / 0.8, rel=0.02)
+    proc = subprocess.run([sys.executable, "-m", "app.rl.validate", "baseline", "--test",
+                           "--bumps"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
+        "--test, --kinds and --bumps are different sets: give one")
     r = _run(("baseline", "bumped", paths.straight(3.0, 0.005), "S1", "max",
               [(1.2, 0.02, 0.2)]))
     assert r["completed"] and r["bumps"] == [(1.2, 0.02, 0.2)]
