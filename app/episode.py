@@ -7,6 +7,7 @@ the observation, the metrics and the order of operations are the same everywhere
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -41,7 +42,8 @@ def sim_config_for(path: TrackedPath, payload: str = "S1", height: float | str =
                      start=path.start_pose(), seed=seed, **overrides).validate()
 
 
-def place_bumps(world: World, path: TrackedPath, layout,
+def place_bumps(world: World, path: TrackedPath,
+                layout: str | Sequence[tuple[float, float, float]],
                 height: float = BUMP_HEIGHT) -> list[int]:
     """Bumps across the path (wide enough for both wheels): a layout name of
     :data:`BUMP_LAYOUTS` (its arc lengths, ``height`` each), or a sequence of

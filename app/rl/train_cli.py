@@ -34,7 +34,7 @@ def _parser() -> argparse.ArgumentParser:
                         "near the 0.55 m they start at (app/task.py reward_terms)")
     p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
                    help="this share (0..1) of training episodes gets one or two bumps across "
-                        "the path ahead (1-4.5 cm high, like the app's bump tool)")
+                        "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
