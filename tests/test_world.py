@@ -135,14 +135,15 @@ def _bump_run(height: str, kind: str, levelling: bool) -> dict:
     else:  # under the left wheels only
         world.add_bump(bump_x, D.TRACK_WIDTH / 2, 0.0, height=0.03, length=0.3)
     z0 = max(world.state().ego[2], world.state().follower[2])
-    peak_roll, peak_z, dropped = 0.0, 0.0, False
+    rolls, peak_z, dropped = [], 0.0, False
     for s in run(world, (0.3, 0.0, 0.3, 0.0, 0.0), 7.0):
-        peak_roll = max(peak_roll, abs(s.ego[3]), abs(s.follower[3]))
+        rolls.append(max(abs(s.ego[3]), abs(s.follower[3])))
         peak_z = max(peak_z, s.ego[2] - z0, s.follower[2] - z0)
         dropped |= s.dropped
     s = world.state()
-    return dict(peak_roll=peak_roll, peak_z=peak_z, dropped=dropped, on=s.payload_on,
-                follower_x=s.follower[0], bump_x=bump_x)
+    return dict(peak_roll=max(rolls), rms_roll=float(np.sqrt(np.mean(np.square(rolls)))),
+                peak_z=peak_z, dropped=dropped, on=s.payload_on, follower_x=s.follower[0],
+                bump_x=bump_x)
 
 
 @pytest.mark.parametrize("height", ["max", "mid"])
@@ -160,9 +161,25 @@ def test_bump_crossing(height, kind):
     if kind == "left":
         # One-sided bump: the base tilts by about atan(0.03 / track) without levelling.
         assert off["peak_roll"] > 0.03, off
-        assert on["peak_roll"] <= 0.5 * off["peak_roll"], (
-            f"roll levelling: peak roll {on['peak_roll']:.4f} rad on vs "
-            f"{off['peak_roll']:.4f} rad off")
+        assert on["rms_roll"] <= 0.6 * off["rms_roll"], (
+            f"roll levelling: RMS roll {on['rms_roll']:.4f} rad on vs "
+            f"{off['rms_roll']:.4f} rad off")
+        assert on["peak_roll"] <= 0.8 * off["peak_roll"], (on, off)
+
+
+@pytest.mark.parametrize("payload", ["S1", "S2"])
+def test_the_levelling_does_not_rock_the_pair_off_a_skewed_bump(payload):
+    """Regression: the roll levelling (then 0.6 of the roll per period behind a low-pass)
+    rocked the base at 2-3 Hz once a skewed bump started it, and the classical baseline
+    lost both of these episodes by the robots' distance (0.498 m)."""
+    from app.evaluate import make_controller, run_episode
+    from app.paths import TrackedPath, straight
+
+    path = TrackedPath(straight(3.0, 0.005), "skewed_bump")
+    r = run_episode(path, make_controller("baseline", path), payload, "max",
+                    [(1.2, 0.03, 0.2)])
+    assert r["completed"] and not r["dropped"], r
+    assert r["cte_max"] < 0.05 and r["robot_distance_min"] > 0.51, r
 
 
 # ------------------------------------------------------------------------ leg height

@@ -63,9 +63,14 @@ class LowLevelConfig:
     max_forward: float = D.MAX_FORWARD
     max_yaw_rate: float = D.MAX_YAW_RATE
     roll_levelling: bool = True
-    roll_gain: float = 0.6  # fraction of the measured roll removed per control period
+    # Levelling gain and filter: 0.6 of the roll removed per period behind a 0.5 low-pass
+    # oscillated in closed loop (the base rolling +/-0.3-0.46 rad at 2-3 Hz once a bump
+    # started it, while a policy steered): the shipped preview policy then completed 33% of
+    # the training's bumped episodes (1-3 cm), 100% with no levelling at all, and 100% with
+    # these values. They still halve the RMS roll over a bump under one wheel.
+    roll_gain: float = 0.15  # fraction of the measured roll removed per control period
     roll_deadband: float = 0.006  # rad: the levelling ignores roll this small (no chatter)
-    roll_filter: float = 0.5  # weight of the newest roll sample in the low-pass filter
+    roll_filter: float = 1.0  # weight of the newest roll sample in the low-pass filter
     leg_integral_gain: float = 0.2  # fraction of the leg-length error added per period
     leg_rate: float = 0.3  # m/s: leg height changes are ramped (a drop makes the payload hop)
 
