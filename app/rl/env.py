@@ -84,9 +84,6 @@ class EnvConfig:
     time_limit: float = 60.0
     # Bumps: this share of episodes gets 1-2 bumps across the path ahead of its start, 1.2-2
     # m long (Table II's are 1.2 m), so that both wheels meet the rounded top, not the end.
-    # 1-4.5 cm with 0.3 rad of skew and 0.8 m lengths was too much: with half the episodes
-    # bumped, success plateaued at 0.4-0.57 over 350 iterations (the shipped preview policy
-    # completes 19% of such episodes, 57% of 1-3 cm square ones).
     bump_fraction: float = 0.0
     bump_height: tuple[float, float] = (0.01, 0.03)
     bump_skew: float = 0.15  # rad, off square across the path
