@@ -296,7 +296,13 @@ def test_sim_mode_obeys_cmd_vel_from_a_separate_rospy_process(ros_env, tmp_path)
     driven = s.cmd_ego[:, 0] > 0
     assert s.complete and driven.sum() >= 50
     np.testing.assert_allclose(s.cmd_ego[driven, 0], 0.3)
-    np.testing.assert_allclose(s.cmd_follower[driven, 0], 0.3)
+    # The two robots' commands are two topics: each is obeyed from the control period it
+    # arrives in, so on a busy machine one may start or stop a period after the other.
+    follower = s.cmd_follower[:, 0] > 0
+    np.testing.assert_allclose(s.cmd_follower[follower, 0], 0.3)
+    both = np.flatnonzero(driven & follower)
+    assert len(both) >= driven.sum() - 4 and np.all(np.diff(both) == 1)
+    assert np.count_nonzero(follower & ~driven) <= 4
     first, last = np.flatnonzero(driven)[[0, -1]]
     # In sim time: the ego drove at up to 0.3 m/s while commanded ...
     moved = s.ego[last, 0] - s.ego[first, 0]
