@@ -73,20 +73,25 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
                 push = runner.snapshot.push
                 return push is not None and push.target[0] > e0[0] + 0.2
 
-            for attempt in range(3):
+            tries = 4
+            for attempt in range(tries):
                 # The browser hit-tests the drawn meshes at mouse-down: on a busy machine
                 # the first gesture can come before the robot's mesh is drawn there, and
-                # then no drag starts at all. Each try measures the canvas again.
+                # then no drag starts at all. Each try waits for two new frames and
+                # measures the canvas again.
+                page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
+                              "requestAnimationFrame(r)))")
                 x0, y0 = to_pixel(cam, canvas_box(page, cam), views.data.geom_xpos[torso])
                 page.mouse.move(x0, y0)
                 page.keyboard.down("Control")
                 page.mouse.down()
                 page.mouse.move(x0 + 160, y0, steps=8)
                 try:
-                    wait_for(grabbed, timeout=30.0 if attempt < 2 else 90.0, what="the grab")
+                    wait_for(grabbed, timeout=30.0 if attempt < tries - 1 else 90.0,
+                             what="the grab")
                     break
                 except AssertionError:
-                    if attempt == 2:
+                    if attempt == tries - 1:
                         raise
                     page.mouse.up()
                     page.keyboard.up("Control")
