@@ -62,9 +62,6 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             wait_for(lambda: cam.update_timestamp > t_set
                      and abs(cam.position[1] - (e0[1] - 2.2)) < 1e-3
                      and abs(cam.position[2] - 1.0) < 1e-3, what="the browser's camera")
-            canvas_box(page, cam)
-            page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
-                          "requestAnimationFrame(r)))")  # drawn from the new camera
             views = app.scene.bodies
             torso = views.model.geom("ego/base_link_body_visual").id
 
@@ -77,8 +74,8 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
             for attempt in range(tries):
                 # The browser hit-tests the drawn meshes at mouse-down: on a busy machine
                 # the first gesture can come before the robot's mesh is drawn there, and
-                # then no drag starts at all. Each try waits for two new frames and
-                # measures the canvas again.
+                # then no drag starts at all. Each try waits for two new frames (drawn from
+                # the new camera) and measures the canvas again.
                 page.evaluate("() => new Promise(r => requestAnimationFrame(() => "
                               "requestAnimationFrame(r)))")
                 x0, y0 = to_pixel(cam, canvas_box(page, cam), views.data.geom_xpos[torso])
