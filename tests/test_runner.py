@@ -93,6 +93,25 @@ def test_runner_steps_by_its_clock_and_obeys_run_controls(clocked_runner):
     assert runner.stats_dict()["steps"] > 51
 
 
+def test_a_run_just_played_is_not_caught_up_until_period_zero_is_stepped(clocked_runner):
+    """Between Play and the loop's release of period 0 the runner is behind its clock: a
+    test that moved the clock on then (CI did, once) would lose that time silently."""
+    runner, clock = clocked_runner
+    runner.set_mode("baseline").result(5)
+    go = threading.Event()
+    played = runner.play()
+    held = runner.submit(lambda r: go.wait(30))  # runs in the same drain as the play
+    wait_for(lambda: runner.snapshot.running, what="the play")
+    assert runner.next_period_at == clock() and not caught_up(runner)
+    go.set()
+    played.result(5), held.result(5)
+    wait_for(lambda: caught_up(runner), what="period 0")
+    assert runner.snapshot.steps == 1
+    advance_runner(runner, clock, 0.1)
+    _idle_passes(runner)
+    assert runner.snapshot.steps == 6
+
+
 def test_runner_counts_missed_deadlines_in_clock_time(clocked_runner):
     """The deadline accounting the UI bench reports: a period finished after the release of
     the next one counts as missed, and how late it was is kept."""

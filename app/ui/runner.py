@@ -290,10 +290,14 @@ class SimRunner(RunnerCommands):
 
     @property
     def next_period_at(self) -> float | None:
-        """The clock time at which the next control period is due; None while paused or
-        before the first period of a run. The runner has caught up with its clock when
-        this is later than ``clock()``."""
-        return self._release if self.status.running else None
+        """The clock time at which the next control period is due; None while paused. Just
+        after a play, before the loop has released period 0, that period is due now (the
+        clock's time). The runner has caught up with its clock when this is later than
+        ``clock()``."""
+        if not self.status.running:
+            return None
+        release = self._release
+        return self.clock() if release is None else release
 
     def _update_cpu(self) -> None:
         with self._stats_lock:
