@@ -98,13 +98,18 @@ def test_a_run_just_played_is_not_caught_up_until_period_zero_is_stepped(clocked
     test that moved the clock on then (CI did, once) would lose that time silently."""
     runner, clock = clocked_runner
     runner.set_mode("baseline").result(5)
-    go = threading.Event()
+    # Hold the physics thread before and after the play, all three in one drain of its
+    # queue, so the loop cannot step between the play and the check.
+    queued, go = threading.Event(), threading.Event()
+    before = runner.submit(lambda r: queued.wait(30))
     played = runner.play()
-    held = runner.submit(lambda r: go.wait(30))  # runs in the same drain as the play
+    after = runner.submit(lambda r: go.wait(30))
+    queued.set()
     wait_for(lambda: runner.snapshot.running, what="the play")
     assert runner.next_period_at == clock() and not caught_up(runner)
     go.set()
-    played.result(5), held.result(5)
+    for fut in (before, played, after):
+        fut.result(5)
     wait_for(lambda: caught_up(runner), what="period 0")
     assert runner.snapshot.steps == 1
     advance_runner(runner, clock, 0.1)

@@ -93,7 +93,7 @@ class SimRunner(RunnerCommands):
                  load_policy_async: bool = False,
                  clock: Callable[[], float] = time.perf_counter):
         self.clock = clock
-        self._release: float | None = None  # the next period's release (clock time)
+        self._release = 0.0  # the next period's release (clock time; set by each Play)
         self._q: queue.Queue = queue.Queue()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -227,8 +227,6 @@ class SimRunner(RunnerCommands):
                 self._update_cpu()
                 continue
             now = self.clock()
-            if self._release is None:  # just started: period 0 is released now
-                self._release = now
             release = self._release
             if now < release:
                 self._drain(release - now)
@@ -280,7 +278,9 @@ class SimRunner(RunnerCommands):
         self._release = done if late > STALL else deadline
 
     def pace_from_now(self) -> None:
-        self._release = None
+        """Release period 0 now (at Play): it is due at once, so until it is stepped the
+        runner is behind its clock."""
+        self._release = self.clock()
         self.meter.restart()  # a pause is not time lost
 
     def realtime_factor(self) -> float | None:
@@ -290,14 +290,9 @@ class SimRunner(RunnerCommands):
 
     @property
     def next_period_at(self) -> float | None:
-        """The clock time at which the next control period is due; None while paused. Just
-        after a play, before the loop has released period 0, that period is due now (the
-        clock's time). The runner has caught up with its clock when this is later than
-        ``clock()``."""
-        if not self.status.running:
-            return None
-        release = self._release
-        return self.clock() if release is None else release
+        """The clock time at which the next control period is due; None while paused. The
+        runner has caught up with its clock when this is later than ``clock()``."""
+        return self._release if self.status.running else None
 
     def _update_cpu(self) -> None:
         with self._stats_lock:
