@@ -75,6 +75,8 @@ def sanitize_action(raw) -> np.ndarray:
 
 
 FOLLOWER_ACTIONS = ("relative", "speed", "speed_side")
+YAW_RATES = ("absolute", "delta")
+PREV_ACTION = slice(3, 8)  # the previous action's place in the 17 inputs
 # Inputs of the paper node's 17 that its follower formula depends on (OBS_NAMES).
 _D, _XFE, _YFE = 14, 15, 16
 
@@ -105,15 +107,28 @@ def node_action_from_follower_speed(action, obs, side=None) -> np.ndarray:
     return np.stack([a[..., 0], a[..., 1], v_fx, v_fy, a[..., 4]], axis=-1)
 
 
+def yaw_rates_from_delta(action, obs) -> np.ndarray:
+    """A ``--yaw-rate delta`` policy's (..., 5) output with the previous step's w_e and w_f
+    (inputs 4 and 7 of the 17, the clipped command sent) added to its own w_e and w_f: the
+    network outputs how much each yaw rate changes, so a steady turn needs no heading error
+    to hold its yaw rate. Why: a policy that outputs the yaw rate itself answers the heading
+    error alone in a steady 0.8 m turn, and the paper-layout policies here held the payload
+    0.13 rad behind the path there, even after a gradual entry (0.035 at 1.6 m, 0.012 at
+    3.2 m): the error that makes a proportional controller turn. The 17 inputs carry the
+    last command exactly, so the node needs no state for this either."""
+    a = np.array(action, dtype=float)
+    o = np.asarray(obs, dtype=float)
+    a[..., 1] += o[..., PREV_ACTION.start + 1]
+    a[..., 4] += o[..., PREV_ACTION.start + 4]
+    return a
+
+
 def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
     """What the world executes: the sent action with Gaussian actuation noise, clipped."""
     if sigma <= 0:
         return sent
     return np.clip(sent + rng.normal(0.0, sigma, np.shape(sent)), -ACTION_LIMITS,
                    ACTION_LIMITS)
-
-
-PREV_ACTION = slice(3, 8)  # the previous action's place in the 17 inputs
 
 
 def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,

@@ -203,7 +203,8 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
-                        ("--bumps", "1.5"), ("--bumps", "nan")):
+                        ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
+                        ("--yaw-rate", "integral")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)
@@ -280,7 +281,7 @@ def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
     v_fx, v_fy that the node's own formula turns back into the asked follower speed."""
     from app.geometry import paper_node_follower_speed
     from app.rl.model import FollowerSpeedHead
-    from app.task import node_action_from_follower_speed, observation
+    from app.task import node_action_from_follower_speed, observation, yaw_rates_from_delta
 
     rng = np.random.default_rng(3)
     checked = 0
@@ -306,14 +307,23 @@ def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
         head = FollowerSpeedHead(_Constant(raw))
         t = head(torch.as_tensor(obs[None], dtype=torch.float64))[0].numpy()
         assert np.allclose(t, node, atol=1e-12)
+        # --yaw-rate delta: the head adds the previous w_e, w_f as training's map does.
+        obs[[4, 7]] = rng.uniform(-1.0, 1.0, 2)
+        delta = FollowerSpeedHead(_Constant(raw), "delta")
+        t = delta(torch.as_tensor(obs[None], dtype=torch.float64))[0].numpy()
+        assert np.allclose(t, node_action_from_follower_speed(yaw_rates_from_delta(raw, obs),
+                                                              obs), atol=1e-12)
+        assert t[1] == pytest.approx(np.clip(raw[1] + obs[4], -1, 1), abs=1e-12)
         checked += 1
     assert checked > 150
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
-         "--workers", "1", "--follower-action", "speed", "--log-dir", str(tmp_path),
-         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+         "--workers", "1", "--follower-action", "speed", "--yaw-rate", "delta",
+         "--log-dir", str(tmp_path), "--no-progress"], cwd=ROOT, capture_output=True,
+        text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads((tmp_path / "layout.json").read_text())["follower_action"] == "speed"
+    card = json.loads((tmp_path / "layout.json").read_text())
+    assert card["follower_action"] == "speed" and card["yaw_rate"] == "delta"
     _assert_onnx_matches_torch(tmp_path / "policy.pt", tmp_path / "policy.onnx", n=100)
     module = torch.jit.load(str(tmp_path / "policy.pt"))
     out = module(torch.as_tensor(np.asarray(LAYOUTS["paper"].offset)[None], dtype=torch.float32))

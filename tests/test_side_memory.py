@@ -30,6 +30,7 @@ from app.task import (
     node_action_from_follower_speed,
     observation_noise,
     sanitize_action,
+    yaw_rates_from_delta,
 )
 
 
@@ -101,6 +102,33 @@ def test_training_feeds_the_estimate_to_the_actor_and_back_through_the_sent_acti
         env.close()
 
 
+def test_a_delta_yaw_rate_policy_sends_the_last_yaw_rates_plus_its_own():
+    """--yaw-rate delta in training: the w_e and w_f sent are the last ones sent (the
+    inputs 4 and 7 the actor got, exact under sensor noise) plus the actor's, clipped; the
+    speeds and the follower map are as with absolute yaw rates."""
+    cfg = EnvConfig(num_envs=3, num_workers=1, layout="paper", follower_action="speed",
+                    yaw_rate="delta", obs_noise=0.005, action_noise=0.02)
+    env = VecPathEnv(cfg)
+    try:
+        obs, _ = env.reset()
+        rng = np.random.default_rng(1)
+        sent_w = []
+        for _ in range(40):
+            act = np.column_stack([np.full(3, 0.3), rng.normal(0.1, 0.3, 3), np.full(3, 0.3),
+                                   np.zeros(3), rng.normal(0.1, 0.3, 3)])
+            new, _, _, done, *_ = env.step(act)
+            kept = ~done
+            expected = np.clip(obs[:, [4, 7]] + act[:, [1, 4]], -1.0, 1.0)
+            # The next inputs 4 and 7 are what was sent.
+            np.testing.assert_allclose(new[kept][:, [4, 7]], expected[kept], atol=1e-12)
+            sent_w.append(expected[kept])
+            obs = new
+        # The yaw rates walked far from any one step's output (a sum, not a copy).
+        assert np.abs(np.concatenate(sent_w)).max() > 0.9
+    finally:
+        env.close()
+
+
 def _speed_side_actor(seed: int = 0):
     cfg = TrainConfig(env=EnvConfig(num_envs=2, num_workers=1, layout="paper",
                                     follower_action="speed_side"),
@@ -117,11 +145,14 @@ def _speed_side_actor(seed: int = 0):
     return alg
 
 
-def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path):
+@pytest.mark.parametrize("yaw_rate", ["absolute", "delta"])
+def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, yaw_rate):
+    """... and with ``--yaw-rate delta`` adds the previous w_e, w_f (inputs 4 and 7) to the
+    network's, as training's action map does (task.yaw_rates_from_delta)."""
     from app.rl.policy_export import export
 
     alg = _speed_side_actor()
-    export(alg, tmp_path, "paper", "speed_side")
+    export(alg, tmp_path, "paper", "speed_side", yaw_rate)
     obs = _node_like_inputs(64, seed=3)
     est = side_estimate(obs)
     offset, scale = actor_normalisation("paper", "speed_side")
@@ -129,6 +160,10 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path):
     with torch.no_grad():  # the network's own output on the 17 and the estimate
         raw = alg.actor({"policy": torch.as_tensor(np.column_stack([obs, est]),
                                                    dtype=torch.float32)}).numpy()
+    if yaw_rate == "delta":
+        raw = yaw_rates_from_delta(raw, obs)
+        moved = raw[:, [1, 4]] - obs[:, [4, 7]]  # the added yaw rates are the inputs'
+        assert np.abs(obs[:, [4, 7]]).mean() > 0.05 and np.abs(moved).mean() > 0.0
     expected = node_action_from_follower_speed(raw, obs, est)
     sess = ort.InferenceSession(str(tmp_path / "policy.onnx"))
     assert [i.shape for i in sess.get_inputs()] == [[1, 17]]  # the node's input, unchanged

@@ -45,6 +45,7 @@ from app.task import (
     observation_noise,
     perturb_action,
     sanitize_action,
+    yaw_rates_from_delta,
 )
 
 GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths/__init__.py", "paths/gradual_sine.csv"))
@@ -95,6 +96,10 @@ class EnvConfig:
     # "speed_side": that, and the side of the path carried in the node's unused v_fx - v_fy
     # (app/side.py), the actor reading the estimate as one more input.
     follower_action: str = "relative"
+    # "absolute": the policy outputs the yaw rates w_e, w_f; "delta": their change from the
+    # last command sent (task.yaw_rates_from_delta; speed and speed_side only, exported with
+    # the network like the follower map).
+    yaw_rate: str = "absolute"
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -217,6 +222,8 @@ class WorldBatch:
             sent = sanitize_action(actions)
             return sent, perturb_action(sent, self.config.action_noise, self.rng)
         side = self.side if self.config.follower_action == "speed_side" else None
+        if self.config.yaw_rate == "delta":
+            actions = yaw_rates_from_delta(actions, self.given)
         own = sanitize_action(actions)
         noisy = perturb_action(own, self.config.action_noise, self.rng)
         return (sanitize_action(node_action_from_follower_speed(own, self.given, side)),

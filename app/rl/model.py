@@ -84,20 +84,25 @@ class FollowerSpeedHead(nn.Module):
     :func:`app.task.node_action_from_follower_speed` does (a test checks they agree), so the
     ONNX still takes the node's 17 inputs and gives the node's 5 outputs."""
 
-    def __init__(self, policy: nn.Module) -> None:
+    def __init__(self, policy: nn.Module, yaw_rate: str = "absolute") -> None:
         super().__init__()
         self.policy = policy
         self.register_buffer("limits", torch.as_tensor(ACTION_LIMITS, dtype=torch.float32))
+        # --yaw-rate delta: the previous w_e and w_f (inputs 4 and 7) added to the network's
+        # (app.task.yaw_rates_from_delta); zero gains for "absolute".
+        gain = [0.0, 1.0, 0.0, 0.0, 1.0] if yaw_rate == "delta" else [0.0] * 5
+        self.register_buffer("previous_gain", torch.as_tensor(gain, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        a = self._clipped(self.policy(obs))
+        a = self._clipped(self.policy(obs), obs)
         half = self._half(a, obs)
         return torch.stack([a[:, 0], a[:, 1], half, half, a[:, 4]], dim=1)
 
-    def _clipped(self, raw: torch.Tensor) -> torch.Tensor:
+    def _clipped(self, raw: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         # Clipped first, as training clips before the map: the node clips w_f to +/-1 after,
         # and a raw w_f beyond it here would put its excess into v_fx + v_fy, which the node
         # divides by cos d - sin d (near zero in a left turn): metres per second of error.
+        raw = raw + self.previous_gain.to(raw.dtype) * obs[:, 3:8]
         lim = self.limits.to(raw.dtype)
         return torch.maximum(torch.minimum(raw, lim), -lim)
 
@@ -114,6 +119,6 @@ class FollowerSideHead(FollowerSpeedHead):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         estimate = side_estimate(obs)
-        a = self._clipped(self.policy(torch.cat([obs, estimate[:, None]], dim=1)))
+        a = self._clipped(self.policy(torch.cat([obs, estimate[:, None]], dim=1)), obs)
         v_fx, v_fy = split(self._half(a, obs), estimate, float(ACTION_LIMITS[2]))
         return torch.stack([a[:, 0], a[:, 1], v_fx, v_fy, a[:, 4]], dim=1)

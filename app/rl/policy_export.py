@@ -18,8 +18,8 @@ from app.layouts import layout
 from app.rl.model import FollowerSideHead, FollowerSpeedHead, MirrorSymmetric
 
 
-def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative"
-           ) -> None:
+def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative",
+           yaw_rate: str = "absolute") -> None:
     """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
     ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
     import contextlib
@@ -34,10 +34,11 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     jit_model, onnx_model = policy.as_jit().to("cpu"), policy.as_onnx().to("cpu").eval()
     n = layout(layout_name).dim
     if follower_action == "speed":
-        jit_model, onnx_model = FollowerSpeedHead(jit_model), FollowerSpeedHead(onnx_model)
+        jit_model = FollowerSpeedHead(jit_model, yaw_rate)
+        onnx_model = FollowerSpeedHead(onnx_model, yaw_rate)
     if follower_action == "speed_side":
-        onnx_model = FollowerSideHead(onnx_model)
-        jit = torch.jit.trace(FollowerSideHead(jit_model), torch.zeros(2, n))
+        onnx_model = FollowerSideHead(onnx_model, yaw_rate)
+        jit = torch.jit.trace(FollowerSideHead(jit_model, yaw_rate), torch.zeros(2, n))
     else:
         jit = torch.jit.script(jit_model)
     jit.save(str(out_dir / "policy.pt"))
@@ -51,6 +52,7 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     (out_dir / "policy.onnx.data").unlink(missing_ok=True)
     onnx.checker.check_model(str(onnx_path))
     card = {**layout(layout_name).card(), "follower_action": follower_action,
+            "yaw_rate": yaw_rate,
             "mirror_symmetric": isinstance(getattr(policy, "mlp", None), MirrorSymmetric)}
     (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
@@ -77,6 +79,7 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
     config = TrainConfig()
     config.env.layout = c["env"]["layout"]
     config.env.follower_action = c["env"].get("follower_action", "relative")
+    config.env.yaw_rate = c["env"].get("yaw_rate", "absolute")
     config.ppo.symmetric = c["ppo"].get("symmetric", False)
     for key in ("hidden_dims", "activation", "init_std", "output_bias"):
         if key in c["ppo"]:
@@ -87,7 +90,8 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
     try:
         alg = build_algorithm(RslVecEnv(env, config.env.time_limit), config)
         alg.load(saved, None, True)
-        export(alg, out_dir, config.env.layout, config.env.follower_action)
+        export(alg, out_dir, config.env.layout, config.env.follower_action,
+               config.env.yaw_rate)
     finally:
         env.close()
     return c

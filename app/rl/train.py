@@ -255,7 +255,7 @@ def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         return f"{resume} is not a training checkpoint ({type(exc).__name__})"
     for part, key, default in (("env", "layout", None), ("env", "follower_action", "relative"),
-                               ("ppo", "symmetric", False)):
+                               ("env", "yaw_rate", "absolute"), ("ppo", "symmetric", False)):
         was = saved.get(part, {}).get(key, default)
         now = getattr(getattr(config, part), key)
         if was is not None and was != now:
@@ -306,14 +306,15 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
             if (it + 1) % config.ppo.save_interval == 0:
                 save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config)
                 export(alg, log_dir / f"export_{it}", config.env.layout,
-                       config.env.follower_action)
+                       config.env.follower_action, config.env.yaw_rate)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
                 break
         log.close()
         final = log_dir / "final.pt"
         save_checkpoint(alg, last_it, final, config)
-        export(alg, log_dir, config.env.layout, config.env.follower_action)
+        export(alg, log_dir, config.env.layout, config.env.follower_action,
+               config.env.yaw_rate)
     finally:
         env.close()
     wall, done_its = time.time() - start, last_it - start_it + 1

@@ -14,7 +14,7 @@ from app.rl import train as T
 from app.rl.env import EnvConfig
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
-from app.task import FOLLOWER_ACTIONS, REWARDS, TaskConfig
+from app.task import FOLLOWER_ACTIONS, REWARDS, YAW_RATES, TaskConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,6 +45,11 @@ def _parser() -> argparse.ArgumentParser:
                         "in tight left turns, where the node's formula nears its singularity); "
                         "speed_side: that, and the side of the path remembered in the node's "
                         "unused v_fx - v_fy (app/side.py)")
+    p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
+                   help="delta: the policy outputs the change of w_e and w_f from the last "
+                        "command (added back inside the exported network; with "
+                        "--follower-action speed or speed_side), so a steady turn needs no "
+                        "heading error; their initial std is a quarter of absolute's")
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
@@ -76,6 +81,11 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+# --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
+# starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
+DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     straight_task = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
                      "heading_offset": 0.05} if args.paths == "straight" else {}
@@ -86,10 +96,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       distance_weight=args.distance_weight, bump_fraction=args.bumps,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
-                      follower_action=args.follower_action, **straight_task),
+                      follower_action=args.follower_action, yaw_rate=args.yaw_rate,
+                      **straight_task),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
-                      init_std=tuple(v * args.std_scale for v in PPOConfig.init_std),
+                      init_std=tuple(v * args.std_scale * (k if args.yaw_rate == "delta"
+                                                           else 1.0)
+                                     for v, k in zip(PPOConfig.init_std, DELTA_YAW_STD_SCALE,
+                                                     strict=True)),
                       std_final=args.std_final, symmetric=args.symmetric),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
@@ -109,6 +123,9 @@ def main(argv: list[str]) -> int:
     if args.follower_action != "relative" and args.layout != "paper":
         p.error(f"--follower-action {args.follower_action}: for the paper layout (its node's "
                 "formula) only")
+    if args.yaw_rate == "delta" and args.follower_action not in ("speed", "speed_side"):
+        p.error("--yaw-rate delta: with --follower-action speed or speed_side (its head adds "
+                "the previous yaw rates back inside the exported network)")
     if args.symmetric:
         try:
             mirror(args.layout, args.follower_action)
