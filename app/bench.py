@@ -47,10 +47,29 @@ def _driving_command(i: int) -> list[float]:
     return [0.4, w, 0.4, 0.0, w]
 
 
-def physics_bench(seconds: float = 4.0, repeats: int = 5) -> dict:
+def driving_world() -> World:
+    """The benchmarks' world: the pair driving a gentle weave for half a second."""
     world = World(SimConfig())
     for i in range(25):
         world.step(_driving_command(i))
+    return world
+
+
+def raw_steps(world: World, scratch: mujoco.MjData, seconds: float) -> tuple[int, float]:
+    """``mj_step`` of the world's model alone, from its current state and controls, for
+    about ``seconds``: (steps, wall seconds)."""
+    m = world.model
+    mujoco.mj_copyData(scratch, m, world.data)
+    n, t0 = 0, time.perf_counter()
+    while (wall := time.perf_counter() - t0) < seconds:
+        for _ in range(50):
+            mujoco.mj_step(m, scratch)
+        n += 50
+    return n, wall
+
+
+def physics_bench(seconds: float = 4.0, repeats: int = 5) -> dict:
+    world = driving_world()
     m, d = world.model, world.data
     raw_data = mujoco.MjData(m)
     n_ctrl = max(10, int(seconds / repeats / 0.02 / 4))
