@@ -60,6 +60,7 @@ ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 DISTANCE_LIMITS = (0.5, 1.75)
 FORMATION_DISTANCE = SimConfig.spacing  # m: the robots' distance at a reset (0.55)
 FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
+BALANCE_SCALE = 0.1  # rad: the balance term is 0.37 at 0.1 rad of imbalance
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -151,16 +152,18 @@ class TaskConfig:
     time_limit: float = TIME_LIMIT
     reward: str = "paper"  # "paper" (the paper's code) or "precise" (see reward_terms)
     distance_weight: float = 0.0  # precise only: share of the reward that holds the formation
+    balance_weight: float = 0.0  # precise only: share that keeps the payload's yaw balanced
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
-        w = self.distance_weight
-        if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
-            raise ValueError(f"distance_weight: must be in 0..1, got {w!r}")
-        if w and self.reward != "precise":
-            raise ValueError("distance_weight: the paper's reward is kept exactly; "
-                             "use it with the precise reward")
+        for name in ("distance_weight", "balance_weight"):
+            w = getattr(self, name)
+            if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
+                raise ValueError(f"{name}: must be in 0..1, got {w!r}")
+            if w and self.reward != "precise":
+                raise ValueError(f"{name}: the paper's reward is kept exactly; "
+                                 "use it with the precise reward")
 
     @classmethod
     def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
@@ -228,8 +231,9 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
 
 
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
-                 prev_action, d_r, dropped, off_path,
-                 distance_weight: float = 0.0) -> dict[str, np.ndarray]:
+                 prev_action, d_r, dropped, off_path, imbalance=0.0,
+                 distance_weight: float = 0.0, balance_weight: float = 0.0
+                 ) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -252,11 +256,23 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     distance until the failure (policies closed from 0.55 to 0.50 m over 11 s while
     tracking to a centimetre).
     ``formation`` (T_d) is logged for both rewards.
+
+    ``balance_weight`` b (precise only) scales it by 1 - b + b T_b as well, T_b =
+    exp(-|imbalance| / BALANCE_SCALE) with imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
+    (inputs 8 and 9): the payload's yaw midway between the robots'. The payload turns on
+    the robots' backs only by slipping, and once in a steady turn it stays where the entry
+    left it: paper-layout policies turned the ego in first and the payload stayed with the
+    follower (yaw_e - yaw_p = 0.46, yaw_p - yaw_f = 0.20 rad in a 0.8 m turn, against
+    0.33 each on the path), 0.13 rad behind the path for the whole turn, with proportional
+    or integrated yaw rates alike (--yaw-rate delta). The heading term pays for that only
+    over the turn; the imbalance shows at once, on the step that causes it.
+    ``balance`` (T_b) is logged for both rewards.
     """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
     bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)
     dropped, off_path = np.asarray(dropped, float), np.asarray(off_path, float)
     formation = np.exp(-np.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
+    balance = np.exp(-np.abs(imbalance) / BALANCE_SCALE) * np.ones_like(formation)
     if kind == "paper":
         track = np.exp(-7.0 * np.abs(e_c)) * np.exp(-3.0 * np.abs(e_h) / np.pi)
         positive = 4.0 * track * v_forward * smooth
@@ -268,13 +284,15 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
         track = ((0.5 * np.exp(-ec / 0.02) + 0.3 * np.exp(-ec / 0.1) + 0.2 * np.exp(-ec / 0.3))
                  * (0.5 * np.exp(-eh / 0.05) + 0.5 * np.exp(-eh / 0.3)))
         positive = (4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
-                    * (1.0 - distance_weight + distance_weight * formation))
+                    * (1.0 - distance_weight + distance_weight * formation)
+                    * (1.0 - balance_weight + balance_weight * balance))
         failed = np.maximum.reduce([bad_distance, dropped, off_path])
         penalty = 10.0 * failed
         before_clip = positive - penalty
         total = before_clip
     return {"track": track, "speed": v_forward if kind == "paper" else v_along,
-            "smooth": smooth, "formation": formation, "positive": positive,
+            "smooth": smooth, "formation": formation, "balance": balance,
+            "positive": positive,
             "penalty_bad_distance": bad_distance, "penalty_dropped": dropped,
             "penalty_off_path": off_path, "before_clip": before_clip, "total": total}
 
@@ -348,7 +366,9 @@ class PathTask:
         terms = reward_terms(self.config.reward, e_c=cte, e_h=he, geo_cte=geo_cte,
                              geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,
                              prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path,
-                             distance_weight=self.config.distance_weight)
+                             imbalance=obs[:, 8] - obs[:, 9],
+                             distance_weight=self.config.distance_weight,
+                             balance_weight=self.config.balance_weight)
         if action is not None:
             self.prev_action = act.copy()
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

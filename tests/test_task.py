@@ -1,6 +1,9 @@
 """The task shared by training, evaluation and the app: observation, reward, terminations."""
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +24,8 @@ from app.task import (
     reward_terms,
     sanitize_action,
 )
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _poses(ego, fol, pay):
@@ -104,6 +109,43 @@ def test_distance_weight_holds_the_formation_in_the_precise_reward_only():
     env = EnvConfig(num_envs=2, num_workers=1, distance_weight=0.3,
                     paths=[("s", P.straight(5.0, 0.005))])
     assert WorldBatch(env, np.arange(2)).task.config.distance_weight == 0.3
+
+
+def test_balance_weight_keeps_the_payload_yaw_midway_between_the_robots():
+    """--balance-weight: the precise reward's share that pays for the payload's yaw midway
+    between the robots' (inputs 8 and 9 equal), computed by PathTask from the poses."""
+    from app.task import BALANCE_SCALE, PathTask
+
+    a = np.zeros((1, 5))
+
+    def total(imbalance, b):
+        return reward_terms("precise", e_c=np.array([0.01]), e_h=np.array([0.02]),
+                            geo_cte=np.array([0.01]), geo_he=np.array([0.02]),
+                            v_forward=np.array([0.4]), v_along=np.array([0.4]), action=a,
+                            prev_action=a, d_r=np.array([0.55]), dropped=np.array([False]),
+                            off_path=np.array([False]), imbalance=np.array([imbalance]),
+                            balance_weight=b)["total"][0]
+    assert total(0.0, 0.3) == pytest.approx(total(0.0, 0.0))
+    assert total(0.26, 0.0) == pytest.approx(total(0.0, 0.0))
+    lost = 1 - total(-0.26, 0.3) / total(0.0, 0.3)
+    assert lost == pytest.approx(0.3 * (1 - math.exp(-0.26 / BALANCE_SCALE)))
+    assert total(0.2, 0.3) < total(0.1, 0.3) < total(0.0, 0.3)
+    with pytest.raises(ValueError, match="balance_weight"):
+        TaskConfig(reward="paper", balance_weight=0.2)
+    # From poses: a turn entered ego first (the payload stays with the follower) is
+    # unbalanced by the ego's extra yaw; one with the robots yawed evenly is not.
+    path = P.TrackedPath(P.straight(5.0, 0.005), "s")
+    task = PathTask(path, 2, TaskConfig(reward="precise", balance_weight=0.5))
+    poses = np.array([[[1.275, 0.0, 0.3], [0.725, 0.0, 0.0], [1.0, 0.0, 0.0]],
+                      [[1.275, 0.0, 0.15], [0.725, 0.0, -0.15], [1.0, 0.0, 0.0]]])
+    task.reset(poses, np.full(2, 0.5))
+    r = task.evaluate(poses, np.full(2, 0.5), np.full(2, 0.02), np.zeros((2, 5)))
+    assert r.reward_terms["balance"] == pytest.approx([math.exp(-0.3 / BALANCE_SCALE), 1.0])
+    # The CLI refuses it with the paper's reward, in one line.
+    proc = subprocess.run([sys.executable, "-m", "app", "train", "--reward", "paper",
+                           "--balance-weight", "0.2"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "--balance-weight" in proc.stderr.strip().splitlines()[-1]
 
 
 def test_one_action_pipeline_previous_action_is_what_was_sent():

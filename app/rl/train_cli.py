@@ -32,6 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
                    help="precise reward: this share of it (0..1) holds the robots' distance "
                         "near the 0.55 m they start at (app/task.py reward_terms)")
+    p.add_argument("--balance-weight", type=float, default=EnvConfig.balance_weight,
+                   help="precise reward: this share of it (0..1) keeps the payload's yaw "
+                        "midway between the robots' (app/task.py reward_terms)")
     p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
                    help="this share (0..1) of training episodes gets one or two bumps across "
                         "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
@@ -93,7 +96,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward,
-                      distance_weight=args.distance_weight, bump_fraction=args.bumps,
+                      distance_weight=args.distance_weight,
+                      balance_weight=args.balance_weight, bump_fraction=args.bumps,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -131,10 +135,12 @@ def main(argv: list[str]) -> int:
             mirror(args.layout, args.follower_action)
         except ValueError as exc:
             p.error(f"--symmetric: {exc}")
-    try:  # the task's own check of the weight and the reward it goes with
-        TaskConfig(reward=args.reward, distance_weight=args.distance_weight)
+    try:  # the task's own check of the weights and the reward they go with
+        TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
+                   balance_weight=args.balance_weight)
     except ValueError as exc:
-        p.error(f"--distance-weight: {str(exc).split(': ', 1)[1]}")
+        name, why = str(exc).split(": ", 1)
+        p.error(f"--{name.replace('_', '-')}: {why}")
     if not 0.0 <= args.bumps <= 1.0:  # also refuses nan
         p.error("--bumps: must be a share in 0..1")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
