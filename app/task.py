@@ -60,7 +60,14 @@ ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 DISTANCE_LIMITS = (0.5, 1.75)
 FORMATION_DISTANCE = SimConfig.spacing  # m: the robots' distance at a reset (0.55)
 FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
-BALANCE_SCALE = 0.1  # rad: the balance term is 0.37 at 0.1 rad of imbalance
+# rad: the balance term (reward_terms) is 0.37 at 0.1 rad of imbalance. Why the term: the
+# payload turns on the robots' backs only by slipping, and in a steady turn it keeps the
+# yaw the entry left it. Paper-layout policies turned the ego in first and the payload
+# stayed with the follower (yaw_e - yaw_p = 0.46, yaw_p - yaw_f = 0.20 rad in a 0.8 m
+# turn, against 0.33 each on the path): 0.13 rad behind the path for the whole turn, with
+# proportional or integrated yaw rates alike (--yaw-rate delta). The heading term pays for
+# that only over the turn; the imbalance shows on the step that causes it.
+BALANCE_SCALE = 0.1
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -258,15 +265,8 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     ``formation`` (T_d) is logged for both rewards.
 
     ``balance_weight`` b (precise only) scales it by 1 - b + b T_b as well, T_b =
-    exp(-|imbalance| / BALANCE_SCALE) with imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
-    (inputs 8 and 9): the payload's yaw midway between the robots'. The payload turns on
-    the robots' backs only by slipping, and once in a steady turn it stays where the entry
-    left it: paper-layout policies turned the ego in first and the payload stayed with the
-    follower (yaw_e - yaw_p = 0.46, yaw_p - yaw_f = 0.20 rad in a 0.8 m turn, against
-    0.33 each on the path), 0.13 rad behind the path for the whole turn, with proportional
-    or integrated yaw rates alike (--yaw-rate delta). The heading term pays for that only
-    over the turn; the imbalance shows at once, on the step that causes it.
-    ``balance`` (T_b) is logged for both rewards.
+    exp(-|imbalance| / BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
+    (inputs 8 and 9; why: BALANCE_SCALE). ``balance`` (T_b) is logged for both rewards.
     """
     smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
     bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)

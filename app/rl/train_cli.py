@@ -28,31 +28,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--layout", choices=tuple(LAYOUTS), default=EnvConfig.layout,
                    help="the actor's inputs: the paper node's 17, or 'preview' (26)")
-    p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
-    p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
-                   help="precise reward: this share of it (0..1) holds the robots' distance "
-                        "near the 0.55 m they start at (app/task.py reward_terms)")
-    p.add_argument("--balance-weight", type=float, default=EnvConfig.balance_weight,
-                   help="precise reward: this share of it (0..1) keeps the payload's yaw "
-                        "midway between the robots' (app/task.py reward_terms)")
-    p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
-                   help="this share (0..1) of training episodes gets one or two bumps across "
-                        "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
-    p.add_argument("--follower-action", choices=FOLLOWER_ACTIONS, default="relative",
-                   help="the policy's follower output: its twist relative to the ego (the "
-                        "node's v_fx, v_fy, w_f), or its forward speed, mapped to the node's "
-                        "outputs inside the exported network (paper layout; well-conditioned "
-                        "in tight left turns, where the node's formula nears its singularity); "
-                        "speed_side: that, and the side of the path remembered in the node's "
-                        "unused v_fx - v_fy (app/side.py)")
-    p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
-                   help="delta: the policy outputs the change of w_e and w_f from the last "
-                        "command (added back inside the exported network; with "
-                        "--follower-action speed or speed_side), so a steady turn needs no "
-                        "heading error; their initial std is a quarter of absolute's")
+    _task_flags(p)
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
@@ -82,6 +61,32 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
     return p
+
+
+def _task_flags(p: argparse.ArgumentParser) -> None:
+    """The reward's and the policy's action flags."""
+    p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
+    p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
+                   help="precise reward: this share of it (0..1) holds the robots' distance "
+                        "near the 0.55 m they start at (app/task.py reward_terms)")
+    p.add_argument("--balance-weight", type=float, default=EnvConfig.balance_weight,
+                   help="precise reward: this share of it (0..1) keeps the payload's yaw "
+                        "midway between the robots' (app/task.py reward_terms)")
+    p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
+                   help="this share (0..1) of training episodes gets one or two bumps across "
+                        "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
+    p.add_argument("--follower-action", choices=FOLLOWER_ACTIONS, default="relative",
+                   help="the policy's follower output: its twist relative to the ego (the "
+                        "node's v_fx, v_fy, w_f), or its forward speed, mapped to the node's "
+                        "outputs inside the exported network (paper layout; well-conditioned "
+                        "in tight left turns, where the node's formula nears its singularity); "
+                        "speed_side: that, and the side of the path remembered in the node's "
+                        "unused v_fx - v_fy (app/side.py)")
+    p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
+                   help="delta: the policy outputs the change of w_e and w_f from the last "
+                        "command (added back inside the exported network; with "
+                        "--follower-action speed or speed_side), so a steady turn needs no "
+                        "heading error; their initial std is a quarter of absolute's")
 
 
 # --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
