@@ -69,7 +69,15 @@ LAYOUT_LIMITS = {
         "w_f of 1.3 put its excess into v_fx + v_fy, which the node then divides by "
         "cos d - sin d: the follower was sent at 5-10 m/s at d = 44 deg, and a raw v_f of "
         "0.53 on straights let the robots close up to 0.52 m. The head now clips first, "
-        "and a test drives it with outputs beyond the limits.)"),
+        "and a test drives it with outputs beyond the limits.) "
+        "Third, the heading in turns: the payload turns on the robots' backs only by "
+        "slipping and keeps through a steady turn the yaw the entry left it. Policies that "
+        "see a turn only once the payload's heading error grows turn the ego in first, and "
+        "the payload stays with the follower (yaw_e - yaw_p = 0.46, yaw_p - yaw_f = 0.20 rad "
+        "in a 0.8 m turn, against 0.33 each on the path): 0.10-0.13 rad behind the path "
+        "for the whole turn, with proportional or integrated yaw rates alike. "
+        "--balance-weight pays for keeping the payload's yaw midway between the robots' "
+        "(README, Training)."),
 }
 
 
