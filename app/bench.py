@@ -55,16 +55,22 @@ def driving_world() -> World:
     return world
 
 
-def raw_steps(world: World, scratch: mujoco.MjData, seconds: float) -> tuple[int, float]:
+def raw_steps(world: World, scratch: mujoco.MjData, seconds: float, burst: int = 40
+              ) -> tuple[int, float]:
     """``mj_step`` of the world's model alone, from its current state and controls, for
-    about ``seconds``: (steps, wall seconds)."""
+    about ``seconds``: (steps, wall seconds). The state is restored every ``burst`` steps
+    (10 control periods, as :func:`physics_bench` steps): held for longer, the controls
+    without the firmware let the pair fall over, a different (and cheaper) simulation."""
     m = world.model
-    mujoco.mj_copyData(scratch, m, world.data)
     n, t0 = 0, time.perf_counter()
-    while (wall := time.perf_counter() - t0) < seconds:
-        for _ in range(50):
+    copy = 0.0
+    while (wall := time.perf_counter() - t0 - copy) < seconds:
+        c0 = time.perf_counter()
+        mujoco.mj_copyData(scratch, m, world.data)
+        copy += time.perf_counter() - c0
+        for _ in range(burst):
             mujoco.mj_step(m, scratch)
-        n += 50
+        n += burst
     return n, wall
 
 
