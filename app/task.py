@@ -119,11 +119,11 @@ def yaw_rates_from_delta(action, obs) -> np.ndarray:
     """A ``--yaw-rate delta`` policy's (..., 5) output with the previous step's w_e and w_f
     (inputs 4 and 7 of the 17, the clipped command sent) added to its own w_e and w_f: the
     network outputs how much each yaw rate changes, so a steady turn needs no heading error
-    to hold its yaw rate. Why: a policy that outputs the yaw rate itself answers the heading
-    error alone in a steady 0.8 m turn, and the paper-layout policies here held the payload
-    0.13 rad behind the path there, even after a gradual entry (0.035 at 1.6 m, 0.012 at
-    3.2 m): the error that makes a proportional controller turn. The 17 inputs carry the
-    last command exactly, so the node needs no state for this either."""
+    to hold its yaw rate. The 17 inputs carry the last command exactly, so the node needs no
+    state for this. Tried because the paper-layout policies held the payload 0.13 rad
+    behind the path in a steady 0.8 m turn; two seeds with it settled at the same heading
+    error (README, Training): the cause is the payload's yaw on the robots (BALANCE_SCALE),
+    not a proportional controller's steady-state error."""
     a = np.array(action, dtype=float)
     o = np.asarray(obs, dtype=float)
     a[..., 1] += o[..., PREV_ACTION.start + 1]

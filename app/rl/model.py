@@ -102,6 +102,7 @@ class FollowerSpeedHead(nn.Module):
         # Clipped first, as training clips before the map: the node clips w_f to +/-1 after,
         # and a raw w_f beyond it here would put its excess into v_fx + v_fy, which the node
         # divides by cos d - sin d (near zero in a left turn): metres per second of error.
+        # obs[:, 3:8] is task.PREV_ACTION (TorchScript takes no slice constant)
         raw = raw + self.previous_gain.to(raw.dtype) * obs[:, 3:8]
         lim = self.limits.to(raw.dtype)
         return torch.maximum(torch.minimum(raw, lim), -lim)
