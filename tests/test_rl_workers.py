@@ -1,6 +1,7 @@
 """Training worker processes: the same transitions as in-process, and a shutdown that always
 ends (success, a failing or killed worker, Ctrl-C)."""
 
+import json
 import os
 import signal
 import subprocess
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from app.rl.env import EnvConfig, VecPathEnv, WorldBatch, split_by_path
 from app.rl.workers import WorkerError
@@ -143,12 +145,21 @@ def test_training_exits_promptly_with_one_line_when_a_worker_is_killed(tmp_path)
     _wait_gone(workers)
 
 
-def test_training_exits_on_ctrl_c_and_takes_its_workers_along(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_training_stopped_by_a_signal_saves_its_policy_and_takes_its_workers_along(
+        tmp_path, sig):
     proc, workers = _start_training(tmp_path)
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
-    assert proc.returncode == 130
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-3000:]
     _wait_gone(workers)
+    assert "Traceback" not in err, err[-3000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stopped"].startswith("interrupted"), summary
+    assert summary["iterations"] >= 1 and summary["checkpoint"].endswith("final.pt")
+    saved = torch.load(tmp_path / "final.pt", weights_only=False)
+    assert saved["iter"] == summary["last_iteration"]
+    assert (tmp_path / "policy.onnx").is_file() and (tmp_path / "layout.json").is_file()
 
 
 def test_workers_that_die_while_starting_do_not_hang_the_main_process(tmp_path):

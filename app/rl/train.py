@@ -265,6 +265,9 @@ def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
 
 def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
           progress: bool = True) -> dict:
+    """Train; returns the run's summary. Ctrl+C or SIGTERM (``KeyboardInterrupt``) ends the
+    run like ``max_minutes`` does, after closing the workers: the last finished iteration is
+    saved as ``final.pt`` and exported, and the summary's ``stopped`` says why it ended."""
     seed_everything(config.seed)
     # One thread: the update is small, and with more torch threads than free cores (the
     # workers, a second run, tests) OpenMP's spin-waiting made updates 50x slower here.
@@ -273,14 +276,42 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     (log_dir / "config.json").write_text(json.dumps(config_dict(config), indent=1))
     env = VecPathEnv(config.env)
     start = time.time()
-    steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
     try:
         venv = RslVecEnv(env, config.env.time_limit)
         alg = build_algorithm(venv, config)
         start_it = _start(alg, config, log_dir, resume)
         log = RunLog(log_dir, config.iterations, progress)
-        obs, last_it = venv.get_observations(), start_it - 1
-        warmup = config.critic_warmup if resume is None and config.warm_start else 0
+        try:
+            last_it, stopped = _iterate(alg, venv, config, log, log_dir, start_it, start,
+                                        resume)
+        finally:
+            log.close()
+    finally:
+        env.close()
+    final = None
+    if last_it >= start_it:  # an interrupted run keeps what it learned
+        final = log_dir / "final.pt"
+        save_checkpoint(alg, last_it, final, config)
+        export(alg, log_dir, config.env.layout, config.env.follower_action,
+               config.env.yaw_rate)
+    steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
+    wall, done_its = time.time() - start, last_it - start_it + 1
+    summary = {"iterations": done_its, "last_iteration": last_it,
+               "env_steps": (last_it + 1) * steps_per_it, "wall_s": wall,
+               "env_steps_per_s": done_its * steps_per_it / wall, "stopped": stopped,
+               "checkpoint": str(final) if final else None}
+    (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_dir: Path,
+             start_it: int, start: float, resume: Path | None) -> tuple[int, str]:
+    """The PPO iterations; returns the last finished one and why the loop ended
+    (``iterations``, ``max_minutes`` or ``interrupted: ...``)."""
+    steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
+    obs, last_it = venv.get_observations(), start_it - 1
+    warmup = config.critic_warmup if resume is None and config.warm_start else 0
+    try:
         for it in range(start_it, start_it + config.iterations):
             frozen = it - start_it < warmup  # the critic learns the warm start's values first
             if config.ppo.std_final is not None:
@@ -309,20 +340,11 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
                        config.env.follower_action, config.env.yaw_rate)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
-                break
-        log.close()
-        final = log_dir / "final.pt"
-        save_checkpoint(alg, last_it, final, config)
-        export(alg, log_dir, config.env.layout, config.env.follower_action,
-               config.env.yaw_rate)
-    finally:
-        env.close()
-    wall, done_its = time.time() - start, last_it - start_it + 1
-    summary = {"iterations": done_its, "last_iteration": last_it,
-               "env_steps": (last_it + 1) * steps_per_it, "wall_s": wall,
-               "env_steps_per_s": done_its * steps_per_it / wall, "checkpoint": str(final)}
-    (log_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+                return last_it, "max_minutes"
+    except KeyboardInterrupt as exc:
+        # An update cut short leaves valid weights; the iteration's log line is missing.
+        return last_it, f"interrupted: {exc or 'Ctrl+C'}"
+    return last_it, "iterations"
 
 
 def run_progress(config: TrainConfig, done_iterations: int, wall_s: float) -> float:

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
+from app.cli import EXIT_INTERRUPTED, terminate_on_signals
 from app.layouts import LAYOUTS, mirror
 from app.paths import straight
 from app.rl import train as T
@@ -157,6 +159,11 @@ def main(argv: list[str]) -> int:
     config = config_from_args(args)
     if resume is not None and (why := resume_mismatch(resume, config)):
         p.error(f"--resume: {why}")
-    summary = train(config, log_dir, resume, progress=not args.no_progress)
+    with terminate_on_signals():  # SIGTERM stops it like Ctrl+C: final.pt is written
+        summary = train(config, log_dir, resume, progress=not args.no_progress)
     print(json.dumps(summary))
+    if summary["stopped"].startswith("interrupted"):
+        print(f"training {summary['stopped']} after iteration {summary['last_iteration']}; "
+              f"saved {summary['checkpoint']}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
