@@ -375,6 +375,32 @@ def test_taking_control_ends_the_old_drivers_drag_and_spring(app):
         leave(app, a, b)
 
 
+def test_take_control_clicked_while_the_panel_is_still_arriving_is_not_refused(
+        app, monkeypatch):
+    """The browser shows widgets as they arrive, so Take control can be clicked before the
+    rest of the panel is sent; it used to be refused ("not connected") in that window."""
+    import app.ui.server as server
+
+    taken: list[int] = []
+
+    class ClickedEarly(server.ClientPanel):
+        def __init__(self, client, *args, **kw):
+            super().__init__(client, *args, **kw)
+            if app.lock.owner is not None:  # the second client clicks at once
+                self._take(client.client_id)
+                taken.append(client.client_id)
+
+    a, a_id = join(app)
+    monkeypatch.setattr(server, "ClientPanel", ClickedEarly)
+    b, b_id = join(app)
+    try:
+        assert taken == [b_id] and app.lock.owner == b_id
+        wait_for(lambda: app.panels[b_id]._owner_state is True, what="B's panel to say so")
+        assert app.panels[a_id]._owner_state is False
+    finally:
+        leave(app, a, b)
+
+
 def test_a_replay_ends_when_its_client_goes(app):
     app.runner.set_mode("baseline").result(5)
     app.runner.play().result(5)

@@ -214,10 +214,14 @@ class App:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         role = self.role(client.client_id)
         self.names.assign(client.client_id)
+        # The lock knows the client before its panel is sent: the browser shows each widget
+        # as it arrives, and a Take control clicked before the panel is complete must work
+        # (it was refused as "not connected" on a busy machine). The panel's first sync
+        # reads who has control.
+        self.lock.connect(client.client_id, may_drive=role == DRIVER)
         panel = ClientPanel(client, self.actions, self, role=role)
         with self._panels_lock:
             self.panels[client.client_id] = panel
-        self.lock.connect(client.client_id, may_drive=role == DRIVER)
         panel.sync(self.runner.snapshot, force=True, history=self.runner.history())
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
