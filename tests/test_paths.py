@@ -482,7 +482,7 @@ def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     0.1 m spaced, none tighter than the drawing tool's radius, and the classical baseline
     as a target beside the policies."""
     from app.rl.env import training_paths
-    from app.rl.validate import _run, kind_paths, validation_paths
+    from app.rl.validate import _run, kind_paths, validation_paths, why_not_completed
 
     kinds = kind_paths()
     names = [n for n, _ in kinds]
@@ -502,6 +502,20 @@ def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     assert near.max() - near.min() > 5.0
     r = _run(("baseline", "short", paths.straight(2.0, 0.005), "S1", "mid", "none"))
     assert r["controller"] == "baseline" and r["completed"] and not r["dropped"]
+    assert why_not_completed(r) is None
+
+
+def test_validation_says_why_an_episode_did_not_complete():
+    from app.rl.validate import why_not_completed
+
+    row = {"completed": False, "dropped": False, "off_path": False, "bad_distance": True,
+           "timeout": False, "robot_distance_min": 0.4993, "robot_distance_max": 0.6107}
+    assert why_not_completed(row) == "robots 0.499-0.611 m apart (limits 0.5-1.75 m)"
+    assert why_not_completed({**row, "bad_distance": False, "dropped": True}) == \
+        "payload dropped"
+    assert why_not_completed({**row, "bad_distance": False, "timeout": True}) == "time limit"
+    assert why_not_completed({"completed": False, "physics_failed": "NaN"}) == \
+        "physics failed"
 
 
 def test_the_bump_set_puts_bumps_where_it_says():

@@ -30,6 +30,7 @@ from app import paths as P
 from app.paths.generators import figure_eight, lane_change
 from app.paths.smoothing import smooth_polyline
 from app.rl.routes import TEST, VALIDATION, routes
+from app.task import DISTANCE_LIMITS
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
 
@@ -117,6 +118,22 @@ def _run(job) -> dict:
     return r
 
 
+def why_not_completed(r: dict) -> str | None:
+    """Why an episode of :func:`_run` did not complete (None if it did): the termination it
+    ended on, with the robots' distance range for the distance limit."""
+    if r.get("physics_failed"):
+        return "physics failed"
+    if r.get("completed"):
+        return None
+    lo, hi = DISTANCE_LIMITS
+    reasons = [("dropped", "payload dropped"), ("off_path", "off the path (e_c >= 0.5 m)"),
+               ("bad_distance", f"robots {r.get('robot_distance_min', math.nan):.3f}-"
+                                f"{r.get('robot_distance_max', math.nan):.3f} m apart "
+                                f"(limits {lo}-{hi} m)"),
+               ("timeout", "time limit")]
+    return "; ".join(text for key, text in reasons if r.get(key)) or "not finished"
+
+
 def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
              kinds: bool = False, bumps: bool = False) -> dict:
     """The summary of ``policy`` (a .pt file, or ``baseline``) on the validation set (the
@@ -159,6 +176,8 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
         "worst_cte_rmse_dense": over(dense, "cte_rmse", np.max),
         "robot_distance_min": over(results, "robot_distance_min", np.min),
         "robot_distance_max": over(results, "robot_distance_max", np.max),
+        "not_completed": [f"{r['path']} {r['payload']} {r['height']}: {why}"
+                          for r in everything if (why := why_not_completed(r))],
     }
     known = summary["cte_rmse_dense"] is not None and summary["he_rmse"] is not None
     summary["score"] = ((summary["cte_rmse_dense"] / 0.025 + summary["he_rmse"] / 0.05) / 2
