@@ -396,7 +396,7 @@ def test_take_control_clicked_while_the_panel_is_still_arriving_is_not_refused(
     try:
         assert taken == [b_id] and app.lock.owner == b_id
         wait_for(lambda: app.panels[b_id]._owner_state is True, what="B's panel to say so")
-        assert app.panels[a_id]._owner_state is False
+        wait_for(lambda: app.panels[a_id]._owner_state is False, what="A's panel to watch")
     finally:
         leave(app, a, b)
 
