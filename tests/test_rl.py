@@ -174,9 +174,14 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "2", "--num-envs", "8",
          "--workers", "2", "--learner-threads", "2", "--log-dir", str(tmp_path),
-         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+         "--hidden-dims", "64,32", "--no-progress"], cwd=ROOT, capture_output=True, text=True,
+        timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads((tmp_path / "config.json").read_text())["learner_threads"] == 2
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["learner_threads"] == 2 and config["ppo"]["hidden_dims"] == [64, 32]
+    weights = [p for p in torch.jit.load(str(tmp_path / "policy.pt")).parameters()
+               if p.dim() == 2]
+    assert [w.shape[0] for w in weights] == [64, 32, 5]  # the exported actor has those layers
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["env_steps"] == 2 * 8 * 48
     for name in ("policy.pt", "policy.onnx", "final.pt", "curve.jsonl", "config.json",
@@ -194,17 +199,26 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
          "--workers", "1", "--log-dir", str(resumed), "--resume", str(tmp_path / "final.pt"),
-         "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+         "--hidden-dims", "64,32", "--no-progress"], cwd=ROOT, capture_output=True, text=True,
+        timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     first = json.loads((resumed / "curve.jsonl").read_text().splitlines()[0])
     assert first["iteration"] == 2  # the 2-iteration run ended with iteration 1
+    # Another network cannot continue it: refused in one line before any training.
+    proc = subprocess.run(
+        [sys.executable, "-m", "app", "train", "--iterations", "1", "--resume",
+         str(tmp_path / "final.pt"), "--log-dir", str(tmp_path / "refused"), "--no-progress"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "hidden_dims" in proc.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "refused").exists()
 
 
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
                         ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
-                        ("--yaw-rate", "integral")):
+                        ("--yaw-rate", "integral"), ("--hidden-dims", "0,64"),
+                        ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

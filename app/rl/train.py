@@ -255,9 +255,12 @@ def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         return f"{resume} is not a training checkpoint ({type(exc).__name__})"
     for part, key, default in (("env", "layout", None), ("env", "follower_action", "relative"),
-                               ("env", "yaw_rate", "absolute"), ("ppo", "symmetric", False)):
+                               ("env", "yaw_rate", "absolute"), ("ppo", "symmetric", False),
+                               ("ppo", "hidden_dims", (512, 256, 128))):
         was = saved.get(part, {}).get(key, default)
         now = getattr(getattr(config, part), key)
+        if isinstance(was, list):
+            was, now = tuple(was), tuple(now)
         if was is not None and was != now:
             return f"{resume} was trained with {key} = {was!r}, this run has {now!r}"
     return None

@@ -57,6 +57,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="a mirror-symmetric actor: left turns answered as mirrored right ones "
                         "(preview layout, or paper with --follower-action speed)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
+    p.add_argument("--hidden-dims", type=_hidden_dims, default=PPOConfig.hidden_dims,
+                   metavar="N,N,...", help="the actor's and critic's hidden layers "
+                   "(default the paper's 512,256,128); smaller makes each update cheaper")
     p.add_argument("--learner-threads", type=int, default=TrainConfig.learner_threads,
                    help="torch threads for the PPO update (the workers wait meanwhile); more "
                         "than 1 only on cores nothing else uses")
@@ -91,6 +94,18 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
                         "heading error; their initial std is a quarter of absolute's")
 
 
+def _hidden_dims(text: str) -> tuple[int, ...]:
+    """``--hidden-dims 256,128,64``: 1 to 4 layers of 8 to 2048 units."""
+    try:
+        dims = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got "
+                                         f"{text!r}") from None
+    if not 1 <= len(dims) <= 4 or not all(8 <= d <= 2048 for d in dims):
+        raise argparse.ArgumentTypeError(f"1 to 4 layers of 8 to 2048 units, got {text!r}")
+    return dims
+
+
 # --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
 # starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
@@ -115,7 +130,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                                                            else 1.0)
                                      for v, k in zip(PPOConfig.init_std, DELTA_YAW_STD_SCALE,
                                                      strict=True)),
-                      std_final=args.std_final, symmetric=args.symmetric),
+                      std_final=args.std_final, symmetric=args.symmetric,
+                      hidden_dims=args.hidden_dims),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
