@@ -37,7 +37,7 @@ remembered) guesses the side the payload heads away from (the sign of -e_h): a g
 one that mirrors with the world, so a mirror-symmetric actor stays exactly symmetric over a
 whole episode.
 
-Known limit (measured with the two policies trained with it, README "Training"): on a path
+Known limit (measured with the two policies trained with it, policies/TRAINING_LOG.md): on a path
 of 0.1 m spacing e_c does not fall below the distance to the nearest waypoint along the
 path (up to 5 cm) when the payload crosses the path, so the cut to e_c does not take the
 estimate to zero and a crossing can be missed; the side is then wrong until the ``FLIP``

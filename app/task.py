@@ -122,7 +122,7 @@ def yaw_rates_from_delta(action, obs) -> np.ndarray:
     to hold its yaw rate. The 17 inputs carry the last command exactly, so the node needs no
     state for this. Tried because the paper-layout policies held the payload 0.13 rad
     behind the path in a steady 0.8 m turn; two seeds with it settled at the same heading
-    error (README, Training): the cause is the payload's yaw on the robots (BALANCE_SCALE),
+    error (policies/TRAINING_LOG.md): the cause is the payload's yaw on the robots (BALANCE_SCALE),
     not a proportional controller's steady-state error."""
     a = np.array(action, dtype=float)
     o = np.asarray(obs, dtype=float)

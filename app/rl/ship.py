@@ -57,7 +57,7 @@ LAYOUT_LIMITS = {
         "and tracks the 0.1 m-spaced ones at CTE 0.0385 (this policy: 0.10, drifting to one "
         "side through gentle arcs), but loses 1-2 of 36 validation episodes at full height "
         "and holds the payload more yawed (HE 0.083-0.086 against 0.067): not shipped; "
-        "README, Training.) "
+        "policies/TRAINING_LOG.md.) "
         "Second, the node's follower formula ((v_fx + v_fy) - (B + D)) / (cos d - sin d) is "
         "singular at d = yaw_e - yaw_f = 45 deg, and a left turn of radius R holds d = "
         "2 asin(0.275 / R): 40 deg at the app's 0.8 m minimum radius, where any error in the "
@@ -77,7 +77,7 @@ LAYOUT_LIMITS = {
         "in a 0.8 m turn, against 0.33 each on the path): 0.10-0.13 rad behind the path "
         "for the whole turn, with proportional or integrated yaw rates alike. "
         "--balance-weight pays for keeping the payload's yaw midway between the robots' "
-        "(README, Training)."),
+        "(policies/TRAINING_LOG.md)."),
 }
 
 
