@@ -174,11 +174,12 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "2", "--num-envs", "8",
          "--workers", "2", "--learner-threads", "2", "--log-dir", str(tmp_path),
-         "--hidden-dims", "64,32", "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-        timeout=300)
+         "--hidden-dims", "64,32", "--gamma", "0.995", "--no-progress"], cwd=ROOT,
+        capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["learner_threads"] == 2 and config["ppo"]["hidden_dims"] == [64, 32]
+    assert config["ppo"]["gamma"] == 0.995
     weights = [p for p in torch.jit.load(str(tmp_path / "policy.pt")).parameters()
                if p.dim() == 2]
     assert [w.shape[0] for w in weights] == [64, 32, 5]  # the exported actor has those layers
@@ -218,7 +219,8 @@ def test_train_flag_errors_are_one_line():
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
                         ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
                         ("--yaw-rate", "integral"), ("--hidden-dims", "0,64"),
-                        ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8")):
+                        ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8"), ("--gamma", "1"),
+                        ("--gamma", "nan")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

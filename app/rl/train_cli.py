@@ -57,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="a mirror-symmetric actor: left turns answered as mirrored right ones "
                         "(preview layout, or paper with --follower-action speed)")
     p.add_argument("--save-interval", type=int, default=PPOConfig.save_interval)
+    p.add_argument("--gamma", type=float, default=PPOConfig.gamma,
+                   help="the discount (default the paper's 0.99: a 2 s horizon at 50 Hz)")
     p.add_argument("--hidden-dims", type=_hidden_dims, default=PPOConfig.hidden_dims,
                    metavar="N,N,...", help="the actor's and critic's hidden layers "
                    "(default the paper's 512,256,128); smaller makes each update cheaper")
@@ -131,7 +133,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                                      for v, k in zip(PPOConfig.init_std, DELTA_YAW_STD_SCALE,
                                                      strict=True)),
                       std_final=args.std_final, symmetric=args.symmetric,
-                      hidden_dims=args.hidden_dims),
+                      hidden_dims=args.hidden_dims, gamma=args.gamma),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
@@ -166,6 +168,8 @@ def main(argv: list[str]) -> int:
         p.error(f"--{name.replace('_', '-')}: {why}")
     if not 0.0 <= args.bumps <= 1.0:  # also refuses nan
         p.error("--bumps: must be a share in 0..1")
+    if not 0.9 <= args.gamma < 1.0:  # also refuses nan
+        p.error("--gamma: must be in [0.9, 1)")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
