@@ -553,3 +553,37 @@ def test_the_bump_set_puts_bumps_where_it_says():
     r = _run(("baseline", "bumped", paths.straight(3.0, 0.005), "S1", "max",
               [(1.2, 0.02, 0.2)]))
     assert r["completed"] and r["bumps"] == [(1.2, 0.02, 0.2)]
+
+
+def test_a_large_hinted_batch_is_searched_in_blocks_with_the_same_answers(monkeypatch):
+    """The Warp backend's thousands of worlds are searched a block of rows at a time (the
+    candidate matrices stay in the cache): the answers are those of one block, exactly, on a
+    joined path too."""
+    from app.paths import track
+
+    parts = [paths.TrackedPath(paths.gradual_sine(), "a"),
+             paths.TrackedPath(paths.figure_eight(spacing=0.05), "b")]
+    path = paths.TrackedPath.joined(parts)
+    rng = np.random.default_rng(5)
+    part = rng.integers(0, 2, 300)
+    hint = np.array([rng.integers(path.part_start[p], path.part_stop[p]) for p in part])
+    xy = path.points[hint] + rng.normal(0.0, 0.05, (300, 2))
+    yaw = rng.uniform(-math.pi, math.pi, 300)
+    whole = (path.paper_errors(xy, yaw, hint=hint, window=1.0, part=part),
+             path.geometric_errors(xy, yaw, hint=hint, window=1.0, part=part))
+    blocks = []
+    real = path._candidates
+
+    def counting(*args, **kwargs):
+        for rows, idx, mask in real(*args, **kwargs):
+            blocks.append(len(rows))
+            yield rows, idx, mask
+
+    monkeypatch.setattr(path, "_candidates", counting)
+    monkeypatch.setattr(track, "_WINDOW_CHUNK", 4096)  # about 10 rows of 400 candidates
+    chunked = (path.paper_errors(xy, yaw, hint=hint, window=1.0, part=part),
+               path.geometric_errors(xy, yaw, hint=hint, window=1.0, part=part))
+    assert len(blocks) > 20 and sum(blocks) == 2 * 300  # every row once per search
+    for a, b in zip(whole, chunked, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -26,6 +26,10 @@ from app.paths.geometry import _arc_length, _interp_xy
 from app.paths.io import load_path, validate_points
 
 _GLOBAL_CHUNK = 1_000_000  # max query x waypoint pairs evaluated at once
+# Max query x candidate pairs of a windowed search at once: the candidate matrices then stay
+# in the cache. Measured here (CPU time of PathTask.evaluate on the 30 training routes):
+# 16 us per world at 512 worlds, 33 us at 4096 in one block (the Warp backend's batch).
+_WINDOW_CHUNK = 1 << 18
 
 
 class TrackedPath:
@@ -154,10 +158,12 @@ class TrackedPath:
         if window < 0:
             raise ValueError(f"window must be >= 0, got {window}")
         lo, hi = self._window(hint, float(window), n, items, part)
-        width = int((hi - lo).max())
-        idx = lo[:, None] + np.arange(width)[None, :]
-        mask = idx < hi[:, None]
-        yield np.arange(n), np.minimum(idx, items - 1), mask
+        step = max(1, _WINDOW_CHUNK // max(1, int((hi - lo).max())))
+        for r0 in range(0, n, step):
+            rows = np.arange(r0, min(n, r0 + step))
+            width = int((hi[rows] - lo[rows]).max())
+            idx = lo[rows, None] + np.arange(width)[None, :]
+            yield rows, np.minimum(idx, items - 1), idx < hi[rows, None]
 
     @staticmethod
     def _pick(idx: np.ndarray, d2: np.ndarray, mask) -> tuple[np.ndarray, np.ndarray]:
