@@ -12,14 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.arrays import namespace
+
 TAU = 2.0 * np.pi
 
 
 def wrap_angle(a):
-    """Wrap angles to [-pi, pi)."""
-    r = (np.asarray(a) + np.pi) % TAU - np.pi
+    """Wrap angles to [-pi, pi) (numpy arrays or numbers, or torch tensors)."""
+    xp = namespace(a)
+    r = (xp.asarray(a) + np.pi) % TAU - np.pi
     # (a + pi) % 2pi rounds up to 2pi for a just below -pi.
-    return np.where(r >= np.pi, r - TAU, r)
+    return xp.where(r >= np.pi, r - TAU, r)
 
 
 def compose(a, b) -> np.ndarray:
@@ -41,10 +44,11 @@ def inverse(a) -> np.ndarray:
 
 def relative(a, b) -> np.ndarray:
     """Pose of ``b`` in the frame of ``a`` (the paper's eq. 2: ``T_ab = T_a^-1 T_b``)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    xp = namespace(a, b)
+    a, b = xp.asarray(a, float), xp.asarray(b, float)
+    c, s = xp.cos(a[..., 2]), xp.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])],
+    return xp.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])],
                     axis=-1)
 
 

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app import geometry
+from app.arrays import namespace
 from app.paths import TrackedPath
 from app.side import split
 from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
@@ -202,13 +203,14 @@ class StepResult:
 
 def observation(poses: np.ndarray, e_c, e_h, prev_action) -> np.ndarray:
     """The paper node's 17 inputs from planar poses (B, 3, 3) = ego, follower, payload."""
+    xp = namespace(poses)
     ego, fol, pay = poses[:, 0], poses[:, 1], poses[:, 2]
     pay_in_ego = geometry.relative(ego, pay)
     fol_in_pay = geometry.relative(pay, fol)
     fol_in_ego = geometry.relative(ego, fol)
-    d_r = np.hypot(fol_in_ego[:, 0], fol_in_ego[:, 1])
-    return np.concatenate([
-        d_r[:, None], np.asarray(e_h)[:, None], np.asarray(e_c)[:, None], prev_action,
+    d_r = xp.hypot(fol_in_ego[:, 0], fol_in_ego[:, 1])
+    return xp.concatenate([
+        d_r[:, None], xp.asarray(e_h)[:, None], xp.asarray(e_c)[:, None], prev_action,
         geometry.wrap_angle(ego[:, 2] - pay[:, 2])[:, None],
         geometry.wrap_angle(pay[:, 2] - fol[:, 2])[:, None],
         pay_in_ego[:, :2], fol_in_pay[:, :2],
@@ -221,20 +223,21 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
     """Points PREVIEW_AHEAD metres past the nearest waypoint, in the payload frame (B, 8);
     past the end the path is continued straight along its last tangent. ``part``: each
     row's part of a joined path (TrackedPath.joined)."""
-    s_q = path.s[nearest][:, None] + np.asarray(PREVIEW_AHEAD)[None, :]
+    xp = namespace(payload)
+    s_q = path.s[nearest][:, None] + xp.asarray(PREVIEW_AHEAD)[None, :]
     if part is None:
         length, end_yaw = path.length, path.tangent_yaw[-1]
-        pts = path.point_at(np.minimum(s_q, length).ravel()).reshape(*s_q.shape, 2)
+        pts = path.point_at(xp.minimum(s_q, length).ravel()).reshape(*s_q.shape, 2)
     else:
         length, end_yaw = path.lengths[part][:, None], path.end_yaw[part][:, None]
-        rows = np.repeat(part, s_q.shape[1])
-        pts = path.point_at(np.minimum(s_q, length).ravel(), rows).reshape(*s_q.shape, 2)
-    over = np.maximum(s_q - length, 0.0)
-    pts = pts + over[..., None] * np.stack([np.cos(end_yaw), np.sin(end_yaw)], axis=-1)
+        rows = xp.repeat(part, s_q.shape[1])
+        pts = path.point_at(xp.minimum(s_q, length).ravel(), rows).reshape(*s_q.shape, 2)
+    over = xp.maximum(s_q - length, 0.0)
+    pts = pts + over[..., None] * xp.stack([xp.cos(end_yaw), xp.sin(end_yaw)], axis=-1)
     d = pts - payload[:, None, :2]
-    c, s = np.cos(payload[:, 2])[:, None], np.sin(payload[:, 2])[:, None]
+    c, s = xp.cos(payload[:, 2])[:, None], xp.sin(payload[:, 2])[:, None]
     x, y = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
-    return np.stack([x, y], axis=-1).reshape(len(payload), -1)
+    return xp.stack([x, y], axis=-1).reshape(len(payload), -1)
 
 
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
@@ -268,25 +271,26 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     exp(-|imbalance| / BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
     (inputs 8 and 9; why: BALANCE_SCALE). ``balance`` (T_b) is logged for both rewards.
     """
-    smooth = np.exp(-0.05 * np.linalg.norm(action - prev_action, axis=1))
-    bad_distance = ((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])).astype(float)
-    dropped, off_path = np.asarray(dropped, float), np.asarray(off_path, float)
-    formation = np.exp(-np.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
-    balance = np.exp(-np.abs(imbalance) / BALANCE_SCALE) * np.ones_like(formation)
+    xp = namespace(d_r, action)
+    smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
+    bad_distance = xp.asarray((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1]), float)
+    dropped, off_path = xp.asarray(dropped, float), xp.asarray(off_path, float)
+    formation = xp.exp(-xp.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
+    balance = xp.exp(-xp.abs(xp.asarray(imbalance)) / BALANCE_SCALE) * xp.ones_like(formation)
     if kind == "paper":
-        track = np.exp(-7.0 * np.abs(e_c)) * np.exp(-3.0 * np.abs(e_h) / np.pi)
+        track = xp.exp(-7.0 * xp.abs(e_c)) * xp.exp(-3.0 * xp.abs(e_h) / np.pi)
         positive = 4.0 * track * v_forward * smooth
         penalty = 4.0 * bad_distance + 10.0 * dropped + 10.0 * off_path
         before_clip = positive - penalty
-        total = np.maximum(before_clip, 0.0)
+        total = xp.maximum(before_clip, 0.0)
     else:
-        ec, eh = np.abs(geo_cte), np.abs(geo_he)
-        track = ((0.5 * np.exp(-ec / 0.02) + 0.3 * np.exp(-ec / 0.1) + 0.2 * np.exp(-ec / 0.3))
-                 * (0.5 * np.exp(-eh / 0.05) + 0.5 * np.exp(-eh / 0.3)))
-        positive = (4.0 * np.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
+        ec, eh = xp.abs(geo_cte), xp.abs(geo_he)
+        track = ((0.5 * xp.exp(-ec / 0.02) + 0.3 * xp.exp(-ec / 0.1) + 0.2 * xp.exp(-ec / 0.3))
+                 * (0.5 * xp.exp(-eh / 0.05) + 0.5 * xp.exp(-eh / 0.3)))
+        positive = (4.0 * xp.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
                     * (1.0 - distance_weight + distance_weight * formation)
                     * (1.0 - balance_weight + balance_weight * balance))
-        failed = np.maximum.reduce([bad_distance, dropped, off_path])
+        failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
         penalty = 10.0 * failed
         before_clip = positive - penalty
         total = before_clip
@@ -303,66 +307,72 @@ class PathTask:
     def __init__(self, path: TrackedPath, batch: int = 1, config: TaskConfig | None = None,
                  control_dt: float = 0.02, part: np.ndarray | None = None):
         """``path`` may be joined (TrackedPath.joined): ``part`` then says which of its
-        paths each of the B worlds follows, and one call evaluates them all."""
+        paths each of the B worlds follows, and one call evaluates them all. A path on a
+        torch device (TrackedPath.to_torch) makes a task whose inputs, state and results are
+        tensors there (app/arrays.py: the same code)."""
         self.path = path
         self.batch = batch
+        self.xp = xp = namespace(path.points)
         if path.parts > 1 and part is None:
             raise ValueError("PathTask on a joined path needs the part of each world")
-        self.part = None if part is None else np.asarray(part, dtype=np.int64).reshape(batch)
+        self.part = None if part is None else xp.asarray(part, dtype=xp.int64).reshape(batch)
         self._length = path.length if self.part is None else path.lengths[self.part]
         self.config = config or TaskConfig()
         self.dt = control_dt
-        self.prev_action = np.zeros((batch, ACT_DIM))
-        self._hint = np.zeros(batch, dtype=np.int64)
-        self._prev_xy = np.zeros((batch, 2))
+        self.prev_action = xp.zeros((batch, ACT_DIM))
+        self._hint = xp.zeros(batch, dtype=xp.int64)
+        self._prev_xy = xp.zeros((batch, 2))
         self._last: StepResult | None = None
 
     def reset(self, poses: np.ndarray, payload_z: np.ndarray, env_ids=None) -> StepResult:
         """Start (some of) the batch afresh; the nearest waypoint is searched globally.
         The returned result is the whole batch's, with the others' state unchanged."""
-        ids = np.arange(self.batch) if env_ids is None else np.asarray(env_ids)
+        xp = self.xp
+        ids = xp.arange(self.batch) if env_ids is None else xp.asarray(env_ids)
         self.prev_action[ids] = 0.0
         xy = poses[ids, 2, :2]
         part = None if self.part is None else self.part[ids]
         start = 0 if part is None else self.path.part_start[part]
         # Prefer the start of the path (a closed path's start is also its end).
         near_start = self.path.nearest_index(xy, hint=start, window=SEARCH_WINDOW, part=part)
-        far = np.hypot(*(self.path.points[near_start] - xy).T) > CTE_LIMIT
-        self._hint[ids] = np.where(far, self.path.nearest_index(xy, part=part), near_start)
+        off = self.path.points[near_start] - xy
+        far = xp.hypot(off[:, 0], off[:, 1]) > CTE_LIMIT
+        self._hint[ids] = xp.where(far, self.path.nearest_index(xy, part=part), near_start)
         self._prev_xy[ids] = poses[ids, 2, :2]
-        prev_xy = self._prev_xy.copy()
-        r = self.evaluate(poses, payload_z, time=np.zeros(self.batch), action=None)
+        prev_xy = xp.copy(self._prev_xy)
+        r = self.evaluate(poses, payload_z, time=xp.zeros(self.batch), action=None)
         self._prev_xy = prev_xy
         return r
 
     def evaluate(self, poses: np.ndarray, payload_z, time, action=None) -> StepResult:
         """Errors, observation, reward and terminations after a step with ``action`` (the
         sanitized action that was sent; None: no step, the previous action stays)."""
+        xp = self.xp
         xy, yaw = poses[:, 2, :2], poses[:, 2, 2]
         cte, he, idx = self.path.paper_errors(xy, yaw, hint=self._hint, window=SEARCH_WINDOW,
                                               part=self.part)
         geo_cte, geo_he, s_proj = self.path.geometric_errors(xy, yaw, hint=idx,
                                                              window=SEARCH_WINDOW, part=self.part)
         self._hint = idx
-        signed_cte = np.where(geo_cte >= 0.0, 1.0, -1.0) * cte
+        signed_cte = xp.where(geo_cte >= 0.0, 1.0, -1.0) * cte
         prev = self.prev_action
-        act = prev if action is None else np.asarray(action, dtype=float).reshape(self.batch, -1)
+        act = prev if action is None else xp.asarray(action, dtype=float).reshape(self.batch, -1)
         obs = observation(poses, cte, he, act)
-        extra = np.concatenate(
+        extra = xp.concatenate(
             [signed_cte[:, None], path_preview(self.path, poses[:, 2], idx, self.part)], axis=1)
         d_r = obs[:, 0]
         vel = (xy - self._prev_xy) / self.dt
         desired = self.path.tangent_yaw[idx]
-        v_along = vel[:, 0] * np.cos(desired) + vel[:, 1] * np.sin(desired)
-        v_forward = vel[:, 0] * np.cos(yaw) + vel[:, 1] * np.sin(yaw)
-        self._prev_xy = xy.copy()
-        dropped = np.asarray(payload_z) < DROP_Z
+        v_along = vel[:, 0] * xp.cos(desired) + vel[:, 1] * xp.sin(desired)
+        v_forward = vel[:, 0] * xp.cos(yaw) + vel[:, 1] * xp.sin(yaw)
+        self._prev_xy = xp.copy(xy)
+        dropped = xp.asarray(payload_z) < DROP_Z
         off_path = cte >= CTE_LIMIT
         bad_distance = (d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1])
         # Near the last waypoint *having come along the path* (a closed path starts there).
         success = ((self.path.distance_to_end(xy, self.part) <= GOAL_RADIUS)
                    & (s_proj >= self._length - 2 * GOAL_RADIUS))
-        timeout = np.asarray(time) >= self.config.time_limit
+        timeout = xp.asarray(time) >= self.config.time_limit
         terms = reward_terms(self.config.reward, e_c=cte, e_h=he, geo_cte=geo_cte,
                              geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,
                              prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path,
@@ -370,7 +380,7 @@ class PathTask:
                              distance_weight=self.config.distance_weight,
                              balance_weight=self.config.balance_weight)
         if action is not None:
-            self.prev_action = act.copy()
+            self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,
                             paper_he=he, geo_cte=geo_cte, geo_he=geo_he, nearest=idx,
                             progress=s_proj,

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from app.arrays import namespace
 from app.geometry import wrap_angle
 from app.paths.io import MAX_PATH_POINTS, PathError, validate_points
 
@@ -16,7 +17,8 @@ def _arc_length(pts: np.ndarray) -> np.ndarray:
 
 
 def _interp_xy(s: np.ndarray, pts: np.ndarray, query) -> np.ndarray:
-    return np.stack([np.interp(query, s, pts[:, 0]), np.interp(query, s, pts[:, 1])], axis=-1)
+    xp = namespace(pts)
+    return xp.stack([xp.interp(query, s, pts[:, 0]), xp.interp(query, s, pts[:, 1])], axis=-1)
 
 
 def _sample_count(length: float, spacing: float) -> int:

@@ -12,6 +12,9 @@ queries) and both tracking errors (see DESIGN.md section 2):
 names its part and is answered against that path alone, in one batched call. A training
 worker whose worlds follow 16 different paths evaluates them all at once; the per-call
 overhead of numpy on small arrays made one call per path cost more than the physics.
+
+:meth:`TrackedPath.to_torch` copies a path onto a torch device; its batched queries then take
+and return tensors there (app/arrays.py: the same code, on the Warp backend's batch).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import os
 
 import numpy as np
 
+from app.arrays import namespace
 from app.geometry import wrap_angle
 from app.paths.geometry import _arc_length, _interp_xy
 from app.paths.io import load_path, validate_points
@@ -103,12 +107,28 @@ class TrackedPath:
         self._s_key = self.s + np.repeat(self._part_base, counts)
         return self
 
-    def _parts(self, part, n: int) -> np.ndarray:
+    # Array attributes: what to_torch copies.
+    _ARRAYS = ("points", "s", "tangent_yaw", "_seg", "_seg_len2", "_px", "_py", "_sx", "_sy",
+               "part_start", "part_stop", "lengths", "end_yaw", "_part_base", "_s_key")
+
+    def to_torch(self, device="cpu") -> TrackedPath:
+        """This path with its arrays as torch tensors on ``device`` (float64 and int64): its
+        batched queries then take and return tensors there, with the same answers."""
+        import torch
+
+        out = self.__class__.__new__(self.__class__)
+        out.__dict__.update(self.__dict__)
+        for name in self._ARRAYS:
+            setattr(out, name, torch.as_tensor(np.ascontiguousarray(getattr(self, name)),
+                                               device=device))
+        return out
+
+    def _parts(self, part, n: int, xp=np) -> np.ndarray:
         if part is None:
             if self.parts != 1:
                 raise ValueError("a joined path needs the part of each query")
-            return np.zeros(n, dtype=np.int64)
-        part = np.broadcast_to(np.asarray(part, dtype=np.int64), (n,))
+            return xp.zeros(n, dtype=xp.int64)
+        part = xp.broadcast_to(xp.asarray(part, dtype=xp.int64), (n,))
         if len(part) and (part.min() < 0 or part.max() >= self.parts):
             raise ValueError(f"part must be in [0, {self.parts}), got {part.min()}..{part.max()}")
         return part
@@ -126,17 +146,18 @@ class TrackedPath:
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Index ranges [lo, hi) of waypoints (or segments) within ``window`` of the hints,
         inside each row's part."""
-        h = np.broadcast_to(np.clip(np.asarray(hint, dtype=np.int64), 0, len(self) - 1), (n,))
+        xp = namespace(part)
+        h = xp.broadcast_to(xp.clip(xp.asarray(hint, dtype=xp.int64), 0, len(self) - 1), (n,))
         centre = self._s_key[h]
-        lo = np.searchsorted(self._s_key, centre - window, side="left")
-        hi = np.searchsorted(self._s_key, centre + window, side="right")
+        lo = xp.searchsorted(self._s_key, centre - window, side="left")
+        hi = xp.searchsorted(self._s_key, centre + window, side="right")
         first, stop = self.part_start[part], self.part_stop[part]
         if items == len(self) - 1:  # segments: include the ones that straddle the edges
-            lo = np.maximum(lo - 1, first)
-            hi = np.minimum(hi, stop - 1)
+            lo = xp.maximum(lo - 1, first)
+            hi = xp.minimum(hi, stop - 1)
         elif self.parts > 1:
-            lo, hi = np.maximum(lo, first), np.minimum(hi, stop)
-        return lo, np.maximum(hi, lo + 1)
+            lo, hi = xp.maximum(lo, first), xp.minimum(hi, stop)
+        return lo, xp.maximum(hi, lo + 1)
 
     def _candidates(self, q: np.ndarray, hint, window, items: int, part=None):
         """Yield ``(rows, idx, mask)`` blocks: the candidate indices for each query row.
@@ -146,45 +167,49 @@ class TrackedPath:
         A joined path searches each row's whole part when there is no hint.
         """
         n = len(q)
-        part = self._parts(part, n)
+        xp = namespace(q)
+        part = self._parts(part, n, xp)
         if self.parts > 1 and (hint is None or window is None):
             hint, window = self.part_start[part], math.inf
         if hint is None or window is None:
             step = max(1, _GLOBAL_CHUNK // items)
-            cols = np.arange(items)[None, :]
+            cols = xp.arange(items)[None, :]
             for r0 in range(0, n, step):
-                yield np.arange(r0, min(n, r0 + step)), cols, None
+                yield xp.arange(r0, min(n, r0 + step)), cols, None
             return
         if window < 0:
             raise ValueError(f"window must be >= 0, got {window}")
         lo, hi = self._window(hint, float(window), n, items, part)
         step = max(1, _WINDOW_CHUNK // max(1, int((hi - lo).max())))
         for r0 in range(0, n, step):
-            rows = np.arange(r0, min(n, r0 + step))
+            rows = xp.arange(r0, min(n, r0 + step))
             width = int((hi[rows] - lo[rows]).max())
-            idx = lo[rows, None] + np.arange(width)[None, :]
-            yield rows, np.minimum(idx, items - 1), idx < hi[rows, None]
+            idx = lo[rows, None] + xp.arange(width)[None, :]
+            yield rows, xp.minimum(idx, items - 1), idx < hi[rows, None]
 
     @staticmethod
     def _pick(idx: np.ndarray, d2: np.ndarray, mask) -> tuple[np.ndarray, np.ndarray]:
         """Column of the minimum per row, and the candidate index it stands for."""
+        xp = namespace(d2)
         if mask is not None:
-            d2 = np.where(mask, d2, np.inf)
+            d2 = xp.where(mask, d2, np.inf)
         k = d2.argmin(axis=1)
-        chosen = idx[0, k] if idx.shape[0] == 1 else idx[np.arange(len(k)), k]
+        chosen = idx[0, k] if idx.shape[0] == 1 else idx[xp.arange(len(k)), k]
         return k, chosen
 
     @staticmethod
     def _as_batch(xy) -> tuple[np.ndarray, bool]:
-        q = np.asarray(xy, dtype=np.float64)
+        xp = namespace(xy)
+        q = xp.asarray(xy, dtype=xp.float64)
         single = q.ndim == 1
-        q = np.atleast_2d(q)
+        q = xp.atleast_2d(q)
         if q.ndim != 2 or q.shape[1] != 2:
-            raise ValueError(f"xy must have shape (2,) or (B, 2), got {np.shape(xy)}")
+            raise ValueError(f"xy must have shape (2,) or (B, 2), got {tuple(np.shape(xy))}")
         return q, single
 
     def _nearest(self, q: np.ndarray, hint, window, part=None) -> np.ndarray:
-        out = np.empty(len(q), dtype=np.int64)
+        xp = namespace(q)
+        out = xp.empty(len(q), dtype=xp.int64)
         for rows, idx, mask in self._candidates(q, hint, window, len(self), part):
             dx = self._px[idx] - q[rows, 0, None]
             dy = self._py[idx] - q[rows, 1, None]
@@ -207,12 +232,14 @@ class TrackedPath:
         the last waypoint) and the payload yaw.
         """
         q, single = self._as_batch(xy)
+        xp = namespace(q)
         idx = self._nearest(q, hint, window, part)
-        cte = np.hypot(*(q - self.points[idx]).T)
-        he = wrap_angle(self.tangent_yaw[idx] - np.asarray(yaw, dtype=np.float64))
+        d = q - self.points[idx]
+        cte = xp.hypot(d[:, 0], d[:, 1])
+        he = wrap_angle(self.tangent_yaw[idx] - xp.asarray(yaw, dtype=xp.float64))
         if single:
             return float(cte[0]), float(np.ravel(he)[0]), int(idx[0])
-        return cte, np.broadcast_to(he, cte.shape).copy(), idx
+        return cte, xp.copy(xp.broadcast_to(he, cte.shape)), idx
 
     def geometric_errors(self, xy, yaw, hint=None, window: float | None = None, part=None):
         """Errors against the polyline itself: ``(cte_signed, he, s_proj)``.
@@ -223,31 +250,33 @@ class TrackedPath:
         length of the projection.
         """
         q, single = self._as_batch(xy)
+        xp = namespace(q)
         seg_idx, t, d2 = self._project(q, hint, window, part)
         seg = self._seg[seg_idx]
         rel = q - self.points[seg_idx]
         cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
-        cte = np.where(cross >= 0, 1.0, -1.0) * np.sqrt(d2)
-        he = wrap_angle(self.tangent_yaw[seg_idx] - np.asarray(yaw, dtype=np.float64))
-        s_proj = self.s[seg_idx] + t * np.sqrt(self._seg_len2[seg_idx])
+        cte = xp.where(cross >= 0, 1.0, -1.0) * xp.sqrt(d2)
+        he = wrap_angle(self.tangent_yaw[seg_idx] - xp.asarray(yaw, dtype=xp.float64))
+        s_proj = self.s[seg_idx] + t * xp.sqrt(self._seg_len2[seg_idx])
         if single:
             return float(cte[0]), float(np.ravel(he)[0]), float(s_proj[0])
-        return cte, np.broadcast_to(he, cte.shape).copy(), s_proj
+        return cte, xp.copy(xp.broadcast_to(he, cte.shape)), s_proj
 
     def _project(self, q: np.ndarray, hint, window, part=None):
         """Nearest segment, its parameter t in [0, 1] and the squared distance, per query."""
-        best_j = np.empty(len(q), dtype=np.int64)
-        best_t = np.empty(len(q))
-        best_d2 = np.empty(len(q))
+        xp = namespace(q)
+        best_j = xp.empty(len(q), dtype=xp.int64)
+        best_t = xp.empty(len(q))
+        best_d2 = xp.empty(len(q))
         for rows, idx, mask in self._candidates(q, hint, window, len(self) - 1, part):
             ax, ay = self._sx[idx], self._sy[idx]
             rx = q[rows, 0, None] - self._px[idx]
             ry = q[rows, 1, None] - self._py[idx]
-            t = np.clip((rx * ax + ry * ay) / self._seg_len2[idx], 0.0, 1.0)
+            t = xp.clip((rx * ax + ry * ay) / self._seg_len2[idx], 0.0, 1.0)
             ex, ey = rx - t * ax, ry - t * ay
             d2 = ex * ex + ey * ey
             k, best_j[rows] = self._pick(idx, d2, mask)
-            r = np.arange(len(rows))
+            r = xp.arange(len(rows))
             best_t[rows] = t[r, k]
             best_d2[rows] = d2[r, k]
         return best_j, best_t, best_d2
@@ -258,15 +287,17 @@ class TrackedPath:
         """Euclidean distance from position(s) to the last waypoint (of each row's part)."""
         q, single = self._as_batch(xy)
         end = self.points[-1] if part is None else self.points[self.part_stop[part] - 1]
-        d = np.hypot(*(q - end).T)
+        d = q - end
+        d = namespace(q).hypot(d[..., 0], d[..., 1])
         return float(d[0]) if single else d
 
     def point_at(self, s, part=None) -> np.ndarray:
         """Point(s) at arc length ``s`` (clamped to the path, or to each value's part)."""
+        xp = namespace(self.points)
         if part is None:
-            return _interp_xy(self.s, self.points, np.clip(s, 0.0, self.length))
-        part = np.asarray(part)
-        key = np.clip(s, 0.0, self.lengths[part]) + self._part_base[part]
+            return _interp_xy(self.s, self.points, xp.clip(s, 0.0, self.length))
+        part = xp.asarray(part)
+        key = xp.clip(s, 0.0, self.lengths[part]) + self._part_base[part]
         return _interp_xy(self._s_key, self.points, key)
 
     def pose_at(self, s: float) -> tuple[float, float, float]:
