@@ -309,8 +309,11 @@ def test_sim_mode_obeys_cmd_vel_from_a_separate_rospy_process(ros_env, tmp_path)
     assert 0.5 * 0.3 * driven.sum() * 0.02 < moved < 0.3 * (last - first + 1) * 0.02 + 0.02
     assert abs(s.ego[last, 1] - s.ego[first, 1]) < 0.05
     # ... and the command watchdog stopped it after the commands stopped: zero commands
-    # from then on, a few cm of overshoot, then at rest.
-    assert not s.cmd_ego[last + 1:].any() and not s.cmd_follower[last + 1:].any()
+    # from each robot's last on (the follower's may come a period after the ego's), a few
+    # cm of overshoot, then at rest.
+    follower_last = np.flatnonzero(follower)[-1]
+    assert abs(int(follower_last) - int(last)) <= 4
+    assert not s.cmd_ego[last + 1:].any() and not s.cmd_follower[follower_last + 1:].any()
     assert s.ego[-1, 0] - s.ego[last, 0] < 0.12
     assert np.ptp(s.ego[-25:, 0]) < 0.005
 
