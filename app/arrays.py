@@ -11,7 +11,6 @@ the task uses, with numpy's meaning where torch's differs (Python scalars in ``w
 
 from __future__ import annotations
 
-import math
 from functools import cache
 
 import numpy as np
@@ -38,8 +37,6 @@ class TorchOps:
     """The numpy functions the task uses, on torch tensors of one device (float64 unless an
     input says otherwise); names torch shares with numpy pass through."""
 
-    pi, inf, newaxis = math.pi, math.inf, None
-
     def __init__(self, device: str):
         import torch
 
@@ -50,10 +47,8 @@ class TorchOps:
         return getattr(self.torch, name)
 
     def _dtype(self, dtype):
-        if dtype is None or isinstance(dtype, self.torch.dtype):
-            return dtype
-        return {float: self.float64, int: self.int64, bool: self.bool_}.get(
-            dtype, self.torch.from_numpy(np.zeros(0, dtype)).dtype)
+        """A torch dtype for the Python types the task passes (float, int, bool)."""
+        return {float: self.float64, int: self.int64, bool: self.bool_}.get(dtype, dtype)
 
     def asarray(self, x, dtype=None):
         if not is_torch(x) and dtype is None:
