@@ -69,6 +69,10 @@ FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
 # proportional or integrated yaw rates alike (--yaw-rate delta). The heading term pays for
 # that only over the turn; the imbalance shows on the step that causes it.
 BALANCE_SCALE = 0.1
+# rad: the heading term (reward_terms, --heading-weight) is 0.37 at 0.05 rad, the bar's HE.
+# The precise tracking term's own heading factor is half as steep (half of it decays over
+# 0.3 rad), and paper-layout policies held 0.08-0.09 rad through steady turns under it.
+HEADING_SCALE = 0.05
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -161,11 +165,12 @@ class TaskConfig:
     reward: str = "paper"  # "paper" (the paper's code) or "precise" (see reward_terms)
     distance_weight: float = 0.0  # precise only: share of the reward that holds the formation
     balance_weight: float = 0.0  # precise only: share that keeps the payload's yaw balanced
+    heading_weight: float = 0.0  # precise only: share that pays for the heading alone
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
-        for name in ("distance_weight", "balance_weight"):
+        for name in ("distance_weight", "balance_weight", "heading_weight"):
             w = getattr(self, name)
             if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
                 raise ValueError(f"{name}: must be in 0..1, got {w!r}")
@@ -242,8 +247,8 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
 
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
                  prev_action, d_r, dropped, off_path, imbalance=0.0,
-                 distance_weight: float = 0.0, balance_weight: float = 0.0
-                 ) -> dict[str, np.ndarray]:
+                 distance_weight: float = 0.0, balance_weight: float = 0.0,
+                 heading_weight: float = 0.0) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -270,6 +275,10 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     ``balance_weight`` b (precise only) scales it by 1 - b + b T_b as well, T_b =
     exp(-|imbalance| / BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
     (inputs 8 and 9; why: BALANCE_SCALE). ``balance`` (T_b) is logged for both rewards.
+
+    ``heading_weight`` h (precise only) scales it by 1 - h + h T_e as well, T_e =
+    exp(-|geo_he| / HEADING_SCALE): the heading at the bar's scale. ``heading`` (T_e) is
+    logged for both rewards.
     """
     xp = namespace(d_r, action)
     smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
@@ -277,6 +286,7 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     dropped, off_path = xp.asarray(dropped, float), xp.asarray(off_path, float)
     formation = xp.exp(-xp.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
     balance = xp.exp(-xp.abs(xp.asarray(imbalance)) / BALANCE_SCALE) * xp.ones_like(formation)
+    heading = xp.exp(-xp.abs(geo_he) / HEADING_SCALE)
     if kind == "paper":
         track = xp.exp(-7.0 * xp.abs(e_c)) * xp.exp(-3.0 * xp.abs(e_h) / np.pi)
         positive = 4.0 * track * v_forward * smooth
@@ -289,13 +299,14 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
                  * (0.5 * xp.exp(-eh / 0.05) + 0.5 * xp.exp(-eh / 0.3)))
         positive = (4.0 * xp.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
                     * (1.0 - distance_weight + distance_weight * formation)
-                    * (1.0 - balance_weight + balance_weight * balance))
+                    * (1.0 - balance_weight + balance_weight * balance)
+                    * (1.0 - heading_weight + heading_weight * heading))
         failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
         penalty = 10.0 * failed
         before_clip = positive - penalty
         total = before_clip
     return {"track": track, "speed": v_forward if kind == "paper" else v_along,
-            "smooth": smooth, "formation": formation, "balance": balance,
+            "smooth": smooth, "formation": formation, "balance": balance, "heading": heading,
             "positive": positive,
             "penalty_bad_distance": bad_distance, "penalty_dropped": dropped,
             "penalty_off_path": off_path, "before_clip": before_clip, "total": total}
@@ -378,7 +389,8 @@ class PathTask:
                              prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path,
                              imbalance=obs[:, 8] - obs[:, 9],
                              distance_weight=self.config.distance_weight,
-                             balance_weight=self.config.balance_weight)
+                             balance_weight=self.config.balance_weight,
+                             heading_weight=self.config.heading_weight)
         if action is not None:
             self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

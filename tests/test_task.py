@@ -311,3 +311,36 @@ def test_episode_summary_reports_the_robot_distance_range():
     assert out["robot_distance_min"] == pytest.approx(start, abs=0.01)
     assert out["robot_distance_max"] > start + 0.1
     assert out["robot_distance_max"] == pytest.approx(float(ep.last.obs[0, 0]), abs=1e-3)
+
+def test_heading_weight_pays_for_the_heading_at_the_bars_scale():
+    """--heading-weight: the precise reward's share that decays with |geo HE| over
+    HEADING_SCALE (the paper HE does not enter it), refused with the paper's reward and
+    passed by the CLI and the training env to the task."""
+    from app.rl.env import EnvConfig, WorldBatch
+    from app.task import HEADING_SCALE
+
+    a = np.zeros((1, 5))
+
+    def terms(geo_he, h, e_h=0.02):
+        return reward_terms("precise", e_c=np.array([0.01]), e_h=np.array([e_h]),
+                            geo_cte=np.array([0.01]), geo_he=np.array([geo_he]),
+                            v_forward=np.array([0.4]), v_along=np.array([0.4]), action=a,
+                            prev_action=a, d_r=np.array([0.55]), dropped=np.array([False]),
+                            off_path=np.array([False]), heading_weight=h)
+    assert terms(0.0, 0.5)["total"][0] == pytest.approx(terms(0.0, 0.0)["total"][0])
+    for he in (0.03, -0.08):
+        ratio = terms(he, 0.5)["total"][0] / terms(he, 0.0)["total"][0]
+        assert ratio == pytest.approx(0.5 + 0.5 * math.exp(-abs(he) / HEADING_SCALE))
+        assert terms(he, 0.5)["heading"][0] == pytest.approx(math.exp(-abs(he) / HEADING_SCALE))
+    assert terms(0.03, 0.5, e_h=0.3)["total"][0] == pytest.approx(terms(0.03, 0.5)["total"][0])
+    with pytest.raises(ValueError, match="heading_weight"):
+        TaskConfig(reward="paper", heading_weight=0.2)
+    with pytest.raises(ValueError, match="heading_weight"):
+        TaskConfig(reward="precise", heading_weight=-0.1)
+    env = EnvConfig(num_envs=2, num_workers=1, heading_weight=0.4,
+                    paths=[("s", P.straight(5.0, 0.005))])
+    assert WorldBatch(env, np.arange(2)).task.config.heading_weight == 0.4
+    proc = subprocess.run([sys.executable, "-m", "app", "train", "--reward", "precise",
+                           "--heading-weight", "1.5"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "--heading-weight" in proc.stderr.strip().splitlines()[-1]

@@ -34,7 +34,8 @@ def test_path_task_on_torch_tensors_matches_numpy(reward):
     rng = np.random.default_rng(7)
     n = 24
     part = rng.integers(0, len(paths), n)
-    weights = {"distance_weight": 0.25, "balance_weight": 0.25} if reward == "precise" else {}
+    weights = ({"distance_weight": 0.25, "balance_weight": 0.25, "heading_weight": 0.5}
+               if reward == "precise" else {})
     cfg = TaskConfig(reward=reward, time_limit=20.0, **weights)
     on_np = PathTask(joined, n, cfg, part=part)
     on_torch = PathTask(joined.to_torch(), n, cfg, part=torch.from_numpy(part))

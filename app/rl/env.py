@@ -49,7 +49,7 @@ from app.task import (
 )
 
 GRADUAL_SINE = P.load_path(P.__file__.replace("app/paths/__init__.py", "paths/gradual_sine.csv"))
-TERM_NAMES = ("track", "speed", "smooth", "formation", "balance", "positive",
+TERM_NAMES = ("track", "speed", "smooth", "formation", "balance", "heading", "positive",
               "penalty_bad_distance",
               "penalty_dropped", "penalty_off_path", "before_clip", "total")
 CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics")
@@ -73,6 +73,7 @@ class EnvConfig:
     reward: str = "precise"  # app/task.py: "paper" or "precise"
     distance_weight: float = 0.0  # precise: the formation term's share (task.reward_terms)
     balance_weight: float = 0.0  # precise: the yaw balance term's share (task.reward_terms)
+    heading_weight: float = 0.0  # precise: the steep heading term's share (task.reward_terms)
     obs_noise: float = 0.005  # sigma (m, rad, m/s): the paper's 0.05 swamps cm tracking
     action_noise: float = 0.02
     payload_friction: tuple[float, float] = (0.4, 0.7)
@@ -116,7 +117,8 @@ class WorldBatch:
         self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward,
                               distance_weight=config.distance_weight,
-                              balance_weight=config.balance_weight)
+                              balance_weight=config.balance_weight,
+                              heading_weight=config.heading_weight)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # One PathTask for all the worlds, whatever path each follows (a joined path): one

@@ -79,6 +79,9 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--balance-weight", type=float, default=EnvConfig.balance_weight,
                    help="precise reward: this share of it (0..1) keeps the payload's yaw "
                         "midway between the robots' (app/task.py reward_terms)")
+    p.add_argument("--heading-weight", type=float, default=EnvConfig.heading_weight,
+                   help="precise reward: this share of it (0..1) pays for the payload's "
+                        "heading at the 0.05 rad scale (app/task.py reward_terms)")
     p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
                    help="this share (0..1) of training episodes gets one or two bumps across "
                         "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
@@ -121,7 +124,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward,
                       distance_weight=args.distance_weight,
-                      balance_weight=args.balance_weight, bump_fraction=args.bumps,
+                      balance_weight=args.balance_weight,
+                      heading_weight=args.heading_weight, bump_fraction=args.bumps,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -162,7 +166,7 @@ def main(argv: list[str]) -> int:
             p.error(f"--symmetric: {exc}")
     try:  # the task's own check of the weights and the reward they go with
         TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
-                   balance_weight=args.balance_weight)
+                   balance_weight=args.balance_weight, heading_weight=args.heading_weight)
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
