@@ -81,6 +81,9 @@ class TorchOps:
     def empty(self, shape, dtype=float):
         return self.torch.empty(shape, dtype=self._dtype(dtype), device=self.device)
 
+    def flatnonzero(self, x):
+        return self.torch.nonzero(x.reshape(-1)).reshape(-1)
+
     def arange(self, *args):
         return self.torch.arange(*args, device=self.device)
 

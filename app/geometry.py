@@ -124,26 +124,27 @@ def follower_commands(conversion: str, ego: np.ndarray, follower: np.ndarray, re
     relative twists ``rel`` (n, 3) give the follower's (v, w) and the dropped lateral speed,
     each (n,). ``adjoint``: the body twist Ad(T_EF)^-1 rel (:func:`follower_body_twist`, in
     world poses); ``paper_node``: :func:`paper_node_follower_speed`."""
+    xp = namespace(ego, rel)
     ex, ey, eyaw = ego[:, 0], ego[:, 1], ego[:, 2]
     fx, fy, fyaw = follower[:, 0], follower[:, 1], follower[:, 2]
     vx, vy, w = rel[:, 0], rel[:, 1], rel[:, 2]
     if conversion == "paper_node":
         d = eyaw - fyaw
-        a, c = np.cos(d), np.sin(-d)
-        ce, se = np.cos(eyaw), np.sin(eyaw)
+        a, c = xp.cos(d), xp.sin(-d)
+        ce, se = xp.cos(eyaw), xp.sin(eyaw)
         b = w * (fy * ce + ex * se - ey * ce - fx * se)
         dd = w * (ex * ce - fx * ce + ey * se - fy * se)
         den = a + c
-        ok = np.abs(den) >= 1e-6
-        v = np.where(ok, ((vx + vy) - (b + dd)) / np.where(ok, den, 1.0), 0.0)
-        return v, w.copy(), np.zeros(len(v))
+        ok = xp.abs(den) >= 1e-6
+        v = xp.where(ok, ((vx + vy) - (b + dd)) / xp.where(ok, den, 1.0), 0.0)
+        return v, xp.copy(w), xp.zeros(len(v))
     # T_FE = T_F^-1 T_E: the ego's pose in the follower frame.
-    c, s = np.cos(fyaw), np.sin(fyaw)
+    c, s = xp.cos(fyaw), xp.sin(fyaw)
     dx, dy = ex - fx, ey - fy
     px, py = c * dx + s * dy, -s * dx + c * dy
     th = eyaw - fyaw
-    ct, st = np.cos(th), np.sin(th)
-    return ct * vx - st * vy + py * w, w.copy(), st * vx + ct * vy - px * w
+    ct, st = xp.cos(th), xp.sin(th)
+    return ct * vx - st * vy + py * w, xp.copy(w), st * vx + ct * vy - px * w
 
 
 def follower_command(conversion: str, ego, follower, rel) -> tuple[float, float, float]:

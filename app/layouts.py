@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.arrays import namespace
 from app.task import EXTRA_NAMES, OBS_NAMES, PREVIEW_AHEAD
 
 SPACING = 0.55  # m, the formation's ego-follower distance
@@ -56,10 +57,11 @@ class ObsLayout:
     def assemble(self, obs: np.ndarray, extra: np.ndarray, geo=None) -> np.ndarray:
         """The layout's input vector(s) from ``obs`` (..., 17), ``extra`` (..., 9) and, for
         the critic, the geometric errors ``geo`` (..., 2)."""
+        xp = namespace(obs)
         if self.name == "paper":
-            return np.asarray(obs)
+            return xp.asarray(obs)
         parts = [obs, extra] if self.name == "preview" else [obs, extra, geo]
-        return np.concatenate(parts, axis=-1)
+        return xp.concatenate(parts, axis=-1)
 
     def card(self) -> dict:
         return {"name": self.name, "inputs": list(self.inputs),

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app import geometry
-from app.arrays import namespace
+from app.arrays import is_torch, namespace
 from app.paths import TrackedPath
 from app.side import split
 from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
@@ -82,9 +82,11 @@ REWARDS = ("paper", "precise")
 
 def sanitize_action(raw) -> np.ndarray:
     """What is sent: a (..., 5) command with NaN/inf made 0 and clipped to the limits (the
-    paper node's clip). The observation's previous action is this."""
-    a = np.nan_to_num(np.asarray(raw, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(a, -ACTION_LIMITS, ACTION_LIMITS)
+    paper node's clip). The observation's previous action is this. (numpy or torch, like
+    every action and noise function here.)"""
+    xp = namespace(raw)
+    a = xp.nan_to_num(xp.asarray(raw, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    return xp.clip(a, -ACTION_LIMITS, ACTION_LIMITS)
 
 
 FOLLOWER_ACTIONS = ("relative", "speed", "speed_side")
@@ -110,14 +112,15 @@ def node_action_from_follower_speed(action, obs, side=None) -> np.ndarray:
     ``side`` (a ``speed_side`` policy, app/side.py): the estimate of the signed cross-track
     error to carry in v_fx - v_fy, which the node does not act on.
     """
+    xp = namespace(action, obs)
     a = sanitize_action(action)  # the node clips w_f; the map must use the clipped one
-    o = np.asarray(obs, dtype=float)
+    o = xp.asarray(obs, dtype=float)
     d = o[..., _D]
-    half = 0.5 * (a[..., 2] * (np.cos(d) - np.sin(d)) + a[..., 4] * (o[..., _YFE] - o[..., _XFE]))
+    half = 0.5 * (a[..., 2] * (xp.cos(d) - xp.sin(d)) + a[..., 4] * (o[..., _YFE] - o[..., _XFE]))
     v_fx = v_fy = half
     if side is not None:
-        v_fx, v_fy = split(half, np.asarray(side, dtype=float), float(ACTION_LIMITS[2]))
-    return np.stack([a[..., 0], a[..., 1], v_fx, v_fy, a[..., 4]], axis=-1)
+        v_fx, v_fy = split(half, xp.asarray(side, dtype=float), float(ACTION_LIMITS[2]))
+    return xp.stack([a[..., 0], a[..., 1], v_fx, v_fy, a[..., 4]], axis=-1)
 
 
 def yaw_rates_from_delta(action, obs) -> np.ndarray:
@@ -129,19 +132,30 @@ def yaw_rates_from_delta(action, obs) -> np.ndarray:
     behind the path in a steady 0.8 m turn; two seeds with it settled at the same heading
     error (policies/TRAINING_LOG.md): the cause is the payload's yaw on the robots (BALANCE_SCALE),
     not a proportional controller's steady-state error."""
-    a = np.array(action, dtype=float)
-    o = np.asarray(obs, dtype=float)
+    xp = namespace(action, obs)
+    a = xp.copy(xp.asarray(action, dtype=float))
+    o = xp.asarray(obs, dtype=float)
     a[..., 1] += o[..., PREV_ACTION.start + 1]
     a[..., 4] += o[..., PREV_ACTION.start + 4]
     return a
+
+
+def gaussian(rng, sigma: float, like):
+    """Noise of ``sigma`` shaped like ``like``: from a numpy Generator, or for a torch
+    tensor from a ``torch.Generator`` on its device (the Warp env's)."""
+    if not is_torch(like):
+        return rng.normal(0.0, sigma, np.shape(like))
+    import torch
+
+    return sigma * torch.randn(like.shape, generator=rng, dtype=like.dtype, device=like.device)
 
 
 def perturb_action(sent: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
     """What the world executes: the sent action with Gaussian actuation noise, clipped."""
     if sigma <= 0:
         return sent
-    return np.clip(sent + rng.normal(0.0, sigma, np.shape(sent)), -ACTION_LIMITS,
-                   ACTION_LIMITS)
+    return namespace(sent).clip(sent + gaussian(rng, sigma, sent), -ACTION_LIMITS,
+                                ACTION_LIMITS)
 
 
 def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,
@@ -151,7 +165,7 @@ def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,
     which it knows exactly, and a ``speed_side`` policy's memory) get none."""
     if sigma <= 0:
         return x
-    noise = rng.normal(0.0, sigma, np.shape(x))
+    noise = gaussian(rng, sigma, x)
     if exact is not None:
         noise[..., exact] = 0.0
     return x + noise

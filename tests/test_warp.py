@@ -87,3 +87,50 @@ def test_two_iteration_training_run_with_the_warp_backend(tmp_path):
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["env_steps"] == 2 * 4 * 48
     assert json.loads((tmp_path / "config.json").read_text())["env"]["backend"] == "warp"
+
+
+def test_the_warp_env_runs_on_the_device_and_gives_the_c_engines_episodes():
+    """VecPathEnv with the Warp backend: one batch whatever --workers says, torch tensors
+    from reset and step (physics, firmware, action pipeline, task and bookkeeping on the
+    device), and the same episodes as on the C engine with the same seed: the same start
+    draws, the same steps ending them (a 0.6 s time limit, so every world is reset through
+    the host twice), within the engines' drift. Poses within the test above's 1 cm and
+    0.03 rad at every step; the inputs within 0.03, but the paper's heading error (to the
+    next waypoint) within 0.1, since it jumps when the payload passes a waypoint of a
+    0.1 m-spaced path a step earlier in one engine (measured 0.046); the per-step reward
+    follows the payload's speed over one step, which jitters as the payload settles
+    (measured once 0.2 of 0.4-0.6), so its mean difference and the episode returns (1% of
+    them, measured) are what is compared."""
+    import torch
+
+    from app.rl.env import VecPathEnv
+
+    kw = dict(num_envs=4, obs_noise=0.0, action_noise=0.0, seed=5, layout="paper",
+              follower_action="speed_side", reward="precise", balance_weight=0.25,
+              time_limit=0.6)
+    ref = VecPathEnv(EnvConfig(num_workers=1, **kw))
+    env = VecPathEnv(EnvConfig(backend="warp", num_workers=2, **kw))
+    assert env.device == "cpu" and env._local is not None  # one in-process batch
+    a, b = ref.reset(), env.reset()
+    assert all(isinstance(x, torch.Tensor) for x in b)
+    np.testing.assert_allclose(a[0], b[0].numpy(), atol=1e-5)  # float32 state on the device
+    ended, reward_gap = [], []
+    for i in range(75):
+        w = 0.2 * np.sin(0.1 * i)
+        act = np.tile([0.3, w, 0.3, 0.0, w], (4, 1))
+        out_ref = ref.step(act)
+        out = env.step(torch.as_tensor(act))
+        assert all(isinstance(x, torch.Tensor) for x in out)
+        np.testing.assert_array_equal(out_ref[3], out[3].numpy())  # done
+        pos, yaw = pose_error(ref._local.poses, env._local.poses.numpy())
+        assert pos < 0.01 and yaw < 0.03, (i, pos, yaw)
+        gap = np.abs(out_ref[0] - out[0].numpy()).max(axis=0)
+        assert gap[1] < 0.1 and np.delete(gap, 1).max() < 0.03, (i, gap)
+        reward_gap.append(np.abs(out_ref[2] - out[2].numpy()).mean())
+        if out_ref[3].any():
+            rows_ref, rows = out_ref[5], out[5].numpy()
+            np.testing.assert_array_equal(rows_ref[:, 1:8], rows[:, 1:8])  # length, causes
+            np.testing.assert_allclose(rows_ref[:, 0], rows[:, 0], rtol=0.03)
+            ended.append(i)
+    assert ended == [29, 59], ended
+    assert np.mean(reward_gap) < 0.02, np.mean(reward_gap)

@@ -107,7 +107,12 @@ class EnvConfig:
 
 
 class WorldBatch:
-    """A slice of the training worlds, stepped in this process."""
+    """A slice of the training worlds, stepped in this process.
+
+    With ``backend="warp"`` every array here is a torch tensor on the Warp device: the
+    physics, firmware, action pipeline, observation noise, task and episode bookkeeping run
+    there (the same functions, app/arrays.py), and only the resets go through the host (the
+    reset worlds' World objects, then their rows are copied to the device)."""
 
     def __init__(self, config: EnvConfig, env_ids: np.ndarray):
         self.config = config
@@ -121,28 +126,35 @@ class WorldBatch:
                               heading_weight=config.heading_weight)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
-        # One PathTask for all the worlds, whatever path each follows (a joined path): one
-        # batched call per step instead of one per path.
-        self.task = PathTask(P.TrackedPath.joined(self.path_objs), self.n, task_cfg,
-                             CONTROL_DT, part=self.path_of)
         # The worlds share one firmware batch: their robots' firmware is one numpy
         # computation per step (app/sim/batch.py).
         firmware = FirmwareBatch(2 * self.n, CONTROL_DT)
         self.worlds = [World(SimConfig(seed=int(i)), firmware=firmware, index=j)
                        for j, i in enumerate(self.ids)]
-        self.warp = None
+        path = P.TrackedPath.joined(self.path_objs)
+        self.warp, self.xp, self.noise = None, np, self.rng
         if config.backend == "warp":
+            import torch
+
             from app.sim.warp_backend import WarpPhysics
 
             self.warp = WarpPhysics(self.worlds)
-        self.actor_obs = np.zeros((self.n, self.layout.dim))
-        self.critic_obs = np.zeros((self.n, CRITIC.dim))
-        self.poses = np.zeros((self.n, 3, 3))
-        self.payload_z = np.zeros(self.n)
-        self.times = np.zeros(self.n)
-        self.ep_return = np.zeros(self.n)
-        self.ep_length = np.zeros(self.n)
-        self.ep_terms = np.zeros((self.n, len(TERM_NAMES)))
+            self.xp, path = self.warp.xp, path.to_torch(self.warp.torch_device)
+            # Its own noise stream (the resets draw from self.rng as on the C engine).
+            self.noise = torch.Generator(self.warp.torch_device).manual_seed(
+                int(np.random.SeedSequence([config.seed, int(self.ids[0])]).generate_state(1)[0]))
+        # One PathTask for all the worlds, whatever path each follows (a joined path): one
+        # batched call per step instead of one per path.
+        self.task = PathTask(path, self.n, task_cfg, CONTROL_DT, part=self.path_of)
+        zeros = self.xp.zeros
+        self.actor_obs = zeros((self.n, self.layout.dim))
+        self.critic_obs = zeros((self.n, CRITIC.dim))
+        self.poses = zeros((self.n, 3, 3))
+        self.payload_z = zeros(self.n)
+        self.times = zeros(self.n)
+        self.ep_return = zeros(self.n)
+        self.ep_length = zeros(self.n)
+        self.ep_terms = zeros((self.n, len(TERM_NAMES)))
 
     # -- randomisation ---------------------------------------------------------------------
     def _random_config(self, i: int) -> tuple[float, SimConfig]:
@@ -184,7 +196,11 @@ class WorldBatch:
 
     def _read(self, rows, qpos: np.ndarray | None = None) -> None:
         """Poses, payload height and time of worlds ``rows`` (from their ``qpos`` rows,
-        if read already)."""
+        if read already); with Warp, poses and heights from the device."""
+        if self.warp is not None:
+            poses, z = self.warp.poses()
+            self.poses[rows], self.payload_z[rows] = poses[rows], z[rows]
+            return
         ws = [self.worlds[i] for i in rows]
         if qpos is None:
             qpos = np.array([w.data.qpos for w in ws])
@@ -197,27 +213,37 @@ class WorldBatch:
         """Actor and critic inputs of ``rows`` from a PathTask result (same order)."""
         self.actor_obs[rows] = self.layout.assemble(r.obs, r.extra)
         self.critic_obs[rows] = CRITIC.assemble(r.obs, r.extra,
-                                                np.stack([r.geo_cte, r.geo_he], axis=1))
+                                                self.xp.stack([r.geo_cte, r.geo_he], axis=1))
 
     def _reset_envs(self, local: np.ndarray) -> None:
+        """New random episodes for worlds ``local`` (numpy indices), on the host."""
         for i in local:
             s0, config = self._random_config(int(i))
             self.worlds[i].reset(config)
             self._random_bumps(int(i), s0)
-        self._read(local)
-        self.ep_return[local] = 0.0
-        self.ep_length[local] = 0.0
-        self.ep_terms[local] = 0.0
-        r = self.task.reset(self.poses, self.payload_z, env_ids=local)
-        self._store(local, _rows(r, local))
+        rows = local
+        if self.warp is not None:
+            self.warp.sync(local)
+            rows = self.xp.asarray(local)
+            # The episode clock: float64 here (Warp's own is float32).
+            self.times[rows] = self.xp.asarray(np.array([self.worlds[i].data.time
+                                                         for i in local]))
+        self._read(rows)
+        self.ep_return[rows] = 0.0
+        self.ep_length[rows] = 0.0
+        self.ep_terms[rows] = 0.0
+        r = self.task.reset(self.poses, self.payload_z, env_ids=rows)
+        self._store(rows, _rows(r, rows))
 
     def _observations(self) -> tuple[np.ndarray, np.ndarray]:
-        self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.rng,
+        xp = self.xp
+        self.given = observation_noise(self.actor_obs, self.config.obs_noise, self.noise,
                                        exact=PREV_ACTION)
         if self.config.follower_action != "speed_side":
-            return self.given.copy(), self.critic_obs.copy()
+            return xp.copy(self.given), xp.copy(self.critic_obs)
         self.side = side_estimate(self.given)
-        return np.concatenate([self.given, self.side[:, None]], axis=1), self.critic_obs.copy()
+        return (xp.concatenate([self.given, self.side[:, None]], axis=1),
+                xp.copy(self.critic_obs))
 
     def _actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(sent, applied): the clipped command and the one the world executes with
@@ -225,12 +251,12 @@ class WorldBatch:
         from the inputs it was given, and the noise goes on v_f, not on v_fx + v_fy."""
         if self.config.follower_action == "relative":
             sent = sanitize_action(actions)
-            return sent, perturb_action(sent, self.config.action_noise, self.rng)
+            return sent, perturb_action(sent, self.config.action_noise, self.noise)
         side = self.side if self.config.follower_action == "speed_side" else None
         if self.config.yaw_rate == "delta":
             actions = yaw_rates_from_delta(actions, self.given)
         own = sanitize_action(actions)
-        noisy = perturb_action(own, self.config.action_noise, self.rng)
+        noisy = perturb_action(own, self.config.action_noise, self.noise)
         return (sanitize_action(node_action_from_follower_speed(own, self.given, side)),
                 sanitize_action(node_action_from_follower_speed(noisy, self.given, side)))
 
@@ -244,11 +270,12 @@ class WorldBatch:
         True where the physics had to reset a world."""
         everyone = np.arange(self.n)
         if self.warp is not None:
-            errors = self.warp.step(applied, conversion)
-            self._read(everyone)
-        else:
-            errors, qpos = step_worlds(self.worlds, applied, conversion)
-            self._read(everyone, qpos)
+            crashed = self.warp.step_device(applied, conversion)
+            self.times += CONTROL_DT
+            self._read(self.xp.arange(self.n))
+            return crashed
+        errors, qpos = step_worlds(self.worlds, applied, conversion)
+        self._read(everyone, qpos)
         return np.array([e is not None for e in errors])
 
     def step(self, actions: np.ndarray):
@@ -260,27 +287,30 @@ class WorldBatch:
         crashed = self._step_worlds(applied, conversion)
         # The task sees the action that was sent (clipped), as the paper's node does.
         r = self.task.evaluate(self.poses, self.payload_z, self.times, sent)
-        self._store(np.arange(self.n), r)
-        reward = r.reward.copy()
+        xp = self.xp
+        self._store(xp.arange(self.n), r)
+        reward = xp.copy(r.reward)
         fail = r.dropped | r.off_path | r.bad_distance
-        causes = np.stack([r.success & ~fail, r.dropped, r.off_path, r.bad_distance,
-                           r.timeout & ~fail & ~r.success, np.zeros(self.n, bool)], axis=1)
-        terms = np.stack([r.reward_terms[t] for t in TERM_NAMES], axis=1)
+        causes = xp.stack([r.success & ~fail, r.dropped, r.off_path, r.bad_distance,
+                           r.timeout & ~fail & ~r.success, xp.zeros(self.n, dtype=bool)],
+                          axis=1)
+        terms = xp.stack([r.reward_terms[t] for t in TERM_NAMES], axis=1)
         # A world the physics had to reset (it says so) ends its episode with no reward:
         # its jump back to the start would read as a huge payload speed.
         reward[crashed] = 0.0
         causes[crashed] = False
         causes[crashed, CAUSES.index("physics")] = True
         done = causes.any(axis=1)
-        timeout = causes[:, CAUSES.index("timeout")].copy()
+        timeout = xp.copy(causes[:, CAUSES.index("timeout")])
         self.ep_return += reward
         self.ep_length += 1
         self.ep_terms += terms
-        ended = np.flatnonzero(done)
-        rows = np.concatenate([self.ep_return[ended, None], self.ep_length[ended, None],
-                               causes[ended].astype(float), self.ep_terms[ended]], axis=1)
-        if len(ended):
-            self._reset_envs(ended)
+        ended = xp.flatnonzero(done)
+        rows = xp.concatenate([self.ep_return[ended, None], self.ep_length[ended, None],
+                               xp.asarray(causes[ended], dtype=float), self.ep_terms[ended]],
+                              axis=1)
+        if len(ended):  # the resets go through the host (World)
+            self._reset_envs(ended if xp is np else ended.cpu().numpy())
         actor, critic = self._observations()
         return actor, critic, reward, done, timeout, rows
 
@@ -301,7 +331,9 @@ def split_by_path(num_envs: int, num_paths: int, num_workers: int) -> list[np.nd
 
 class VecPathEnv:
     """All training worlds: in-process for one worker, else split over worker processes
-    (app/rl/workers.py: shared memory, prompt and certain shutdown)."""
+    (app/rl/workers.py: shared memory, prompt and certain shutdown). With the Warp backend
+    all of them in this process, as one batch on its device: ``device`` names it, and
+    :meth:`reset` and :meth:`step` return torch tensors there (numpy arrays otherwise)."""
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = config or EnvConfig()
@@ -313,12 +345,16 @@ class VecPathEnv:
         self.num_envs = c.num_envs
         self.num_obs, self.num_actions = actor_dim(c.layout, c.follower_action), ACT_DIM
         self.num_critic_obs = CRITIC.dim
-        self.slices = split_by_path(c.num_envs, len(c.paths), c.num_workers)
+        self.slices = split_by_path(c.num_envs, len(c.paths),
+                                    1 if c.backend == "warp" else c.num_workers)
         self._local: WorldBatch | None = None
         self._pool: WorkerPool | None = None
         if len(self.slices) == 1:
             self._local = WorldBatch(c, self.slices[0])
+            self.device = (self._local.warp.torch_device if self._local.warp is not None
+                           else "cpu")
         else:
+            self.device = "cpu"
             dims = {"actions": ACT_DIM, "obs": self.num_obs, "critic": CRITIC.dim,
                     "episode": len(EPISODE_FIELDS)}
             self._pool = WorkerPool(WorldBatch, c, self.slices, dims)
@@ -333,6 +369,8 @@ class VecPathEnv:
     def step(self, actions: np.ndarray):
         """(actor obs, critic obs, reward, done, timeout, ended-episode rows) for every
         world, as fresh arrays (WorldBatch.step)."""
+        if self._local and self._local.warp is not None:
+            return self._local.step(self._local.xp.asarray(actions, dtype=float))
         actions = np.asarray(actions, dtype=np.float64)
         if self._local:
             return self._local.step(actions)

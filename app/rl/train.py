@@ -117,16 +117,19 @@ class TrainConfig:
 
 
 class RslVecEnv(VecEnv):
-    """rsl-rl's VecEnv interface over :class:`VecPathEnv` (CPU tensors). ``ended`` holds the
-    rows (EPISODE_FIELDS) of the episodes that ended on the last step."""
+    """rsl-rl's VecEnv interface over :class:`VecPathEnv` (tensors on its device: the CPU, or
+    the Warp backend's). ``ended`` holds the rows (EPISODE_FIELDS, numpy) of the episodes
+    that ended on the last step."""
 
     def __init__(self, env: VecPathEnv, time_limit: float):
         self.env = env
         self.num_envs = env.num_envs
         self.num_actions = env.num_actions
         self.max_episode_length = int(time_limit / 0.02)
-        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
-        self.device = "cpu"
+        self.device = env.device
+        self.on_device = env.config.backend == "warp"  # the env takes and gives tensors
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long,
+                                              device=self.device)
         self.cfg = {"num_envs": self.num_envs}
         self._obs = self._tensors(*env.reset())
         self.ended = np.zeros((0, len(EPISODE_FIELDS)))
@@ -134,18 +137,19 @@ class RslVecEnv(VecEnv):
     def _tensors(self, actor: np.ndarray, critic: np.ndarray) -> TensorDict:
         return TensorDict({"policy": torch.as_tensor(actor, dtype=torch.float32),
                            "critic": torch.as_tensor(critic, dtype=torch.float32)},
-                          batch_size=[self.num_envs])
+                          batch_size=[self.num_envs], device=self.device)
 
     def get_observations(self) -> TensorDict:
         return self._obs
 
     def step(self, actions: torch.Tensor):
+        actions = actions.detach()
         actor, critic, rew, done, timeout, ended = self.env.step(
-            actions.detach().cpu().numpy())
+            actions if self.on_device else actions.cpu().numpy())
         self._obs = self._tensors(actor, critic)
-        self.ended = ended
+        self.ended = ended.cpu().numpy() if self.on_device else ended
         self.episode_length_buf += 1
-        d = torch.as_tensor(done)
+        d = torch.as_tensor(done, device=self.device)
         self.episode_length_buf[d] = 0
         extras = {"time_outs": torch.as_tensor(timeout, dtype=torch.float32)}
         return (self._obs, torch.as_tensor(rew, dtype=torch.float32), d.to(torch.long), extras)
@@ -186,7 +190,7 @@ def build_algorithm(venv: RslVecEnv, config: TrainConfig) -> PPO:
         return PPO.construct_algorithm(venv.get_observations(),
                                        venv, config.ppo.runner_cfg(config.env.layout,
                                                                   config.env.follower_action),
-                                       "cpu")
+                                       venv.device)
 
 
 def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig) -> None:

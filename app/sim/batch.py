@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from app import geometry
+from app.arrays import namespace
 from app.model import scene
 from app.sim.lowlevel import measured_leg_length
 
@@ -65,12 +66,13 @@ def apply_commands(worlds: list[World], commands: np.ndarray,
 def planar_poses_of(world: World, qpos: np.ndarray) -> np.ndarray:
     """(n, 3, 3) planar poses (ego, follower, payload) from qpos rows (n, nq) of worlds
     laid out as ``world`` (every World is)."""
-    out = np.empty((len(qpos), 3, 3))
+    xp = namespace(qpos)
+    out = xp.empty((len(qpos), 3, 3))
     out[:, :2] = qpos[:, world._pose_cols]
     a = world._payload_qadr
     w, x, y, z = qpos[:, a + 3], qpos[:, a + 4], qpos[:, a + 5], qpos[:, a + 6]
     out[:, 2, 0], out[:, 2, 1] = qpos[:, a], qpos[:, a + 1]
-    out[:, 2, 2] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    out[:, 2, 2] = xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return out
 
 
@@ -105,11 +107,12 @@ def twists_from_commands(w0: World, q: np.ndarray, commands: np.ndarray, convers
                          ) -> tuple[np.ndarray, np.ndarray]:
     """Both robots' body twists (n, robot, (v, w)) and the dropped lateral speeds (n,) from
     the policy's commands (n, 5), clamped to the paper's limits, at poses ``q`` (n, nq)."""
-    cmd = np.minimum(np.maximum(commands, _NEG_LIMITS), ACTION_LIMITS)
+    xp = namespace(commands)
+    cmd = xp.minimum(xp.maximum(commands, _NEG_LIMITS), ACTION_LIMITS)
     poses = q[:, w0._pose_cols]
     bvx, bw, lateral = geometry.follower_commands(conversion, poses[:, 0], poses[:, 1],
                                                   cmd[:, 2:])
-    twists = np.empty((len(cmd), 2, 2))
+    twists = xp.empty((len(cmd), 2, 2))
     twists[:, 0] = cmd[:, :2]
     twists[:, 1, 0], twists[:, 1, 1] = bvx, bw
     return twists, lateral

@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
+from app.arrays import namespace
 from app.model import dimensions as D
 
 # What the joint limits allow for the leg length (j1 within HIP_LIMITS).
@@ -50,10 +52,22 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def _clamp(x: np.ndarray, lo, hi) -> np.ndarray:
+def _clamp(x: np.ndarray, lo, hi, xp=np) -> np.ndarray:
     """``np.clip`` (the same values) without its Python-level wrapper, which costs more than
     the arithmetic on a handful of slots."""
-    return np.minimum(np.maximum(x, lo), hi)
+    return xp.minimum(xp.maximum(x, lo), hi)
+
+
+_CONSTANTS = ("_ZERO", "_LEG_MIN", "_LEG_MAX", "_SPAN_LO", "_SPAN_HI", "_BIAS_LO", "_BIAS_HI",
+              "_COS_LO", "_COS_HI", "_INV_2LINK_A", "_WHEEL_RADIUS", "_WHEEL_SIDES", "_SIDES",
+              "_GAIN_TOLERANCE")
+
+
+def _constants(xp) -> SimpleNamespace:
+    """The module's array constants, as arrays of ``xp`` (numpy's are these very objects)."""
+    g = globals()
+    return SimpleNamespace(**{k.strip("_"): g[k] if xp is np else xp.asarray(g[k])
+                              for k in _CONSTANTS})
 
 
 @dataclass
@@ -84,33 +98,43 @@ class FirmwareBatch:
     target the legs follow, and the leg length the joint gains were last scheduled for.
     """
 
-    def __init__(self, n: int, control_dt: float):
+    # Every array of state and parameters, one row per slot (copy_slots copies them).
+    ARRAYS = ("twist", "roll", "level_diff", "bias", "leg_target", "leg", "gain_leg",
+              "_twist_lo", "_twist_hi", "_dtwist_lo", "_dtwist_hi", "_levelling",
+              "_roll_filter", "_roll_deadband", "_roll_step", "_dleg_lo", "_dleg_hi",
+              "_leg_gain")
+
+    def __init__(self, n: int, control_dt: float, xp=np):
+        """``xp``: numpy, or an :func:`app.arrays.namespace` of torch tensors on a device
+        (the Warp env's firmware, stepped there with the same code)."""
         self.n = n
         self.dt = control_dt
-        self.twist = np.zeros((n, 2))  # ramped (v, w): what the wheels are asked for
-        self.roll = np.zeros(n)  # low-passed base roll
-        self.level_diff = np.zeros(n)  # left minus right leg length
-        self.bias = np.zeros((n, 2))  # integral action per leg (left, right)
-        self.leg_target = np.full(n, D.LEG_MAX)  # what the user asked for
-        self.leg = np.full(n, D.LEG_MAX)  # the ramped target the legs follow
-        self.gain_leg = np.full(n, -1.0)  # the leg length the gains were scheduled for
+        self.xp, self._k = xp, _constants(xp)
+        zeros = xp.zeros
+        self.twist = zeros((n, 2))  # ramped (v, w): what the wheels are asked for
+        self.roll = zeros(n)  # low-passed base roll
+        self.level_diff = zeros(n)  # left minus right leg length
+        self.bias = zeros((n, 2))  # integral action per leg (left, right)
+        self.leg_target = zeros(n) + D.LEG_MAX  # what the user asked for
+        self.leg = zeros(n) + D.LEG_MAX  # the ramped target the legs follow
+        self.gain_leg = zeros(n) - 1.0  # the leg length the gains were scheduled for
         # Parameters, per slot (bounds as (lower, upper) pairs: no negation per step).
-        self._twist_lo, self._twist_hi = np.zeros((n, 2)), np.zeros((n, 2))
-        self._dtwist_lo, self._dtwist_hi = np.zeros((n, 2)), np.zeros((n, 2))
-        self._levelling = np.ones(n, dtype=bool)
+        self._twist_lo, self._twist_hi = zeros((n, 2)), zeros((n, 2))
+        self._dtwist_lo, self._dtwist_hi = zeros((n, 2)), zeros((n, 2))
+        self._levelling = zeros(n, dtype=bool) | True
         self._all_levelling = True
-        self._roll_filter = np.zeros(n)
-        self._roll_deadband = np.zeros(n)
-        self._roll_step = np.zeros(n)  # roll_gain * track width
-        self._dleg_lo, self._dleg_hi = np.zeros(n), np.zeros(n)
-        self._leg_gain = np.zeros((n, 1))
+        self._roll_filter = zeros(n)
+        self._roll_deadband = zeros(n)
+        self._roll_step = zeros(n)  # roll_gain * track width
+        self._dleg_lo, self._dleg_hi = zeros(n), zeros(n)
+        self._leg_gain = zeros((n, 1))
         self.configure(slice(None), LowLevelConfig())
 
     def configure(self, slots: slice, config: LowLevelConfig) -> None:
         """Take ``config``'s parameters for ``slots`` (a World does at every reset)."""
-        c, dt = config, self.dt
-        limit = np.array([c.max_forward, c.max_yaw_rate])
-        step = np.array([c.max_accel * dt, c.max_yaw_accel * dt])
+        c, dt, xp = config, self.dt, self.xp
+        limit = xp.asarray(np.array([c.max_forward, c.max_yaw_rate]))
+        step = xp.asarray(np.array([c.max_accel * dt, c.max_yaw_accel * dt]))
         self._twist_lo[slots], self._twist_hi[slots] = -limit, limit
         self._dtwist_lo[slots], self._dtwist_hi[slots] = -step, step
         self._levelling[slots] = bool(c.roll_levelling)
@@ -120,6 +144,16 @@ class FirmwareBatch:
         self._roll_step[slots] = c.roll_gain * D.TRACK_WIDTH
         self._dleg_lo[slots], self._dleg_hi[slots] = -c.leg_rate * dt, c.leg_rate * dt
         self._leg_gain[slots] = c.leg_integral_gain
+
+    def copy_slots(self, source: FirmwareBatch, source_slots: slice, slots: slice) -> None:
+        """Take state and parameters of ``slots`` from ``source``'s ``source_slots``; one of
+        them may hold numpy arrays where the other holds tensors (the Warp backend)."""
+        for name in self.ARRAYS:
+            value = getattr(source, name)[source_slots]
+            if self.xp is np and not isinstance(value, np.ndarray):
+                value = value.cpu().numpy()
+            getattr(self, name)[slots] = self.xp.asarray(value)
+        self._all_levelling = bool(self._levelling.all())
 
     def reset(self, slots: slice, leg_target) -> None:
         """Zero the state of ``slots``, legs at ``leg_target`` (one or one per slot); the
@@ -140,58 +174,72 @@ class FirmwareBatch:
         Returns (wheel speeds (k, 2) left/right in rad/s, hip angles (k, 2) left/right, the
         knees follow as j2 = -2 j1, and the slots whose joint gains must be rescheduled for
         the current ramped leg length: a bool (k,), see :meth:`gain_scale`)."""
+        xp, k = self.xp, self._k
         # Twist: ramp towards the clamped command, then differential-drive kinematics.
         twist = self.twist[slots]
-        twist += _clamp(_clamp(twist_cmd, self._twist_lo[slots], self._twist_hi[slots]) - twist,
-                        self._dtwist_lo[slots], self._dtwist_hi[slots])
+        twist += _clamp(_clamp(twist_cmd, self._twist_lo[slots], self._twist_hi[slots], xp)
+                        - twist, self._dtwist_lo[slots], self._dtwist_hi[slots], xp)
         # (v - h, v + h) with h = half the track times w; (-h) * w is -(h * w) exactly.
-        wheels = (twist[:, :1] + _WHEEL_SIDES * twist[:, 1:]) / _WHEEL_RADIUS
+        wheels = (twist[:, :1] + k.WHEEL_SIDES * twist[:, 1:]) / k.WHEEL_RADIUS
+        level = self._level(slots, roll)
+        hips, leg = self._legs(slots, level, measured)
+        # Gains follow the ramped leg length, not the new target: mid-height gains on a
+        # still-straight leg make it chatter and blow up.
+        gain_leg = self.gain_leg[slots]
+        regain = xp.abs(leg - gain_leg) > k.GAIN_TOLERANCE
+        if xp.count_nonzero(regain):
+            gain_leg[regain] = leg[regain]
+        return wheels, hips, regain
 
-        # Roll levelling: integral action on the filtered roll outside a deadband (small
-        # roll is leg and contact noise, and integrating it makes a near-straight leg
-        # chatter); without levelling the legs keep equal lengths.
+    def _level(self, slots: slice, roll: np.ndarray) -> np.ndarray:
+        """Roll levelling: integral action on the filtered roll outside a deadband (small
+        roll is leg and contact noise, and integrating it makes a near-straight leg
+        chatter); without levelling the legs keep equal lengths. Returns the new levelling
+        difference of ``slots``."""
+        xp, k = self.xp, self._k
         levelling = None if self._all_levelling else self._levelling[slots]
         filt = self.roll[slots]
         new = filt + self._roll_filter[slots] * (roll - filt)
-        filt = new if levelling is None else np.where(levelling, new, filt)
+        filt = new if levelling is None else xp.where(levelling, new, filt)
         self.roll[slots] = filt
-        excess = np.abs(filt) - self._roll_deadband[slots]
+        excess = xp.abs(filt) - self._roll_deadband[slots]
         level = self.level_diff[slots]
-        stepped = _clamp(level - self._roll_step[slots] * np.tan(np.copysign(excess, filt)),
-                         _SPAN_LO, _SPAN_HI)
-        level = np.where(excess > _ZERO, stepped, level)
+        stepped = _clamp(level - self._roll_step[slots] * xp.tan(xp.copysign(excess, filt)),
+                         k.SPAN_LO, k.SPAN_HI, xp)
+        level = xp.where(excess > k.ZERO, stepped, level)
         if levelling is not None:
-            level = np.where(levelling, level, _ZERO)
+            level = xp.where(levelling, level, k.ZERO)
         self.level_diff[slots] = level
+        return level
 
-        # Leg length: ramp the target, split the levelling over the two legs.
+    def _legs(self, slots: slice, level: np.ndarray, measured: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Leg length: ramp the target, split the levelling over the two legs, integral
+        action. Returns the hip angles (k, 2) and the ramped leg lengths (k,)."""
+        xp, k = self.xp, self._k
         leg = self.leg[slots]
-        leg += _clamp(self.leg_target[slots] - leg, self._dleg_lo[slots], self._dleg_hi[slots])
-        lr = leg[:, None] + _SIDES * level[:, None]  # (left, right)
+        leg += _clamp(self.leg_target[slots] - leg, self._dleg_lo[slots], self._dleg_hi[slots],
+                      xp)
+        lr = leg[:, None] + k.SIDES * level[:, None]  # (left, right)
         # Keep both legs reachable, preserving the difference (the levelling) first.
-        shift = (np.maximum(_ZERO, np.maximum.reduce(lr, axis=1) - _LEG_MAX)
-                 - np.maximum(_ZERO, _LEG_MIN - np.minimum.reduce(lr, axis=1)))
-        lr = _clamp(lr - shift[:, None], _LEG_MIN, _LEG_MAX)
+        shift = (xp.maximum(k.ZERO, xp.maximum(lr[:, 0], lr[:, 1]) - k.LEG_MAX)
+                 - xp.maximum(k.ZERO, k.LEG_MIN - xp.minimum(lr[:, 0], lr[:, 1])))
+        lr = _clamp(lr - shift[:, None], k.LEG_MIN, k.LEG_MAX, xp)
         # Integral action with anti-windup: the command never goes past what the joint
         # limits allow (integrating into the hip limit at full height makes the leg bounce).
         bias = self.bias[slots]
         bias[:] = _clamp(bias + self._leg_gain[slots] * (lr - measured),
-                         np.maximum(_BIAS_LO, _LEG_MIN - lr), np.minimum(_BIAS_HI, _LEG_MAX - lr))
-        hips = np.arccos(_clamp((lr + bias) * _INV_2LINK_A, _COS_LO, _COS_HI))
-
-        # Gains follow the ramped leg length, not the new target: mid-height gains on a
-        # still-straight leg make it chatter and blow up.
-        gain_leg = self.gain_leg[slots]
-        regain = np.abs(leg - gain_leg) > _GAIN_TOLERANCE
-        if np.count_nonzero(regain):
-            gain_leg[regain] = leg[regain]
-        return wheels, hips, regain
+                         xp.maximum(k.BIAS_LO, k.LEG_MIN - lr),
+                         xp.minimum(k.BIAS_HI, k.LEG_MAX - lr), xp)
+        hips = xp.arccos(_clamp((lr + bias) * k.INV_2LINK_A, k.COS_LO, k.COS_HI, xp))
+        return hips, leg
 
     def gain_scale(self, slots) -> np.ndarray:
         """Leg joint gain scale for the current (ramped) leg length of ``slots`` (see
         ``_GAIN_REF``)."""
-        s = np.sin(np.arccos(_clamp(self.leg[slots] * _INV_2LINK, _COS_MIN, _COS_MAX)))
-        return _clamp((s / _GAIN_REF) ** 2, 0.02, 2.0)
+        xp = self.xp
+        s = xp.sin(xp.arccos(_clamp(self.leg[slots] * _INV_2LINK, _COS_MIN, _COS_MAX, xp)))
+        return _clamp((s / _GAIN_REF) ** 2, 0.02, 2.0, xp)
 
 
 class RobotFirmware:
@@ -235,10 +283,11 @@ def leg_joint_targets(length: float) -> tuple[float, float]:
 
 
 def measured_leg_length(j1, j2):
-    """Hip-to-wheel distance from the hip and knee angles (floats or arrays)."""
-    dx = D.LINK * (np.sin(j1) + np.sin(j1 + j2))
-    dz = D.LINK * (np.cos(j1) + np.cos(j1 + j2))
-    return np.hypot(dx, dz)
+    """Hip-to-wheel distance from the hip and knee angles (floats, arrays or tensors)."""
+    xp = namespace(j1)
+    dx = D.LINK * (xp.sin(j1) + xp.sin(j1 + j2))
+    dz = D.LINK * (xp.cos(j1) + xp.cos(j1 + j2))
+    return xp.hypot(dx, dz)
 
 
 def validate_leg_length(value: float, name: str = "height") -> float:
