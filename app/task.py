@@ -279,20 +279,13 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     floor), minus 10 on any failure, not clipped. (A single exp(-|e_c| / 0.02) left no
     signal beyond 10 cm, and PPO did not learn to come back to the path.)
 
-    ``distance_weight`` w (precise only) scales the positive part by
-    1 - w + w T_d, T_d = exp(-|d_r - FORMATION_DISTANCE| / FORMATION_SCALE) (0.03 m): the
-    robots start 0.55 m apart and fail at 0.5, and without it the reward says nothing of the
-    distance until the failure (policies closed from 0.55 to 0.50 m over 11 s while
-    tracking to a centimetre).
-    ``formation`` (T_d) is logged for both rewards.
-
-    ``balance_weight`` b (precise only) scales it by 1 - b + b T_b as well, T_b =
-    exp(-|imbalance| / BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f)
-    (inputs 8 and 9; why: BALANCE_SCALE). ``balance`` (T_b) is logged for both rewards.
-
-    ``heading_weight`` h (precise only) scales it by 1 - h + h T_e as well, T_e =
-    exp(-|geo_he| / HEADING_SCALE): the heading at the bar's scale. ``heading`` (T_e) is
-    logged for both rewards.
+    Each weight w (precise only) scales the positive part by 1 - w + w T for its term T,
+    logged for both rewards: ``distance_weight``, ``formation`` T_d = exp(-|d_r -
+    FORMATION_DISTANCE| / FORMATION_SCALE) (the robots start 0.55 m apart and fail at 0.5;
+    without it, policies closed from 0.55 to 0.50 m over 11 s while tracking to a
+    centimetre); ``balance_weight``, ``balance`` T_b = exp(-|imbalance| / BALANCE_SCALE),
+    imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f) (inputs 8 and 9; why: BALANCE_SCALE);
+    ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE).
     """
     xp = namespace(d_r, action)
     smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
@@ -312,9 +305,8 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
         track = ((0.5 * xp.exp(-ec / 0.02) + 0.3 * xp.exp(-ec / 0.1) + 0.2 * xp.exp(-ec / 0.3))
                  * (0.5 * xp.exp(-eh / 0.05) + 0.5 * xp.exp(-eh / 0.3)))
         positive = (4.0 * xp.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
-                    * (1.0 - distance_weight + distance_weight * formation)
-                    * (1.0 - balance_weight + balance_weight * balance)
-                    * (1.0 - heading_weight + heading_weight * heading))
+                    * _shares((distance_weight, formation), (balance_weight, balance),
+                              (heading_weight, heading)))
         failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
         penalty = 10.0 * failed
         before_clip = positive - penalty
@@ -324,6 +316,14 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
             "positive": positive,
             "penalty_bad_distance": bad_distance, "penalty_dropped": dropped,
             "penalty_off_path": off_path, "before_clip": before_clip, "total": total}
+
+
+def _shares(*weighted):
+    """The product of 1 - w + w T over (weight w, term T) pairs."""
+    out = 1.0
+    for w, term in weighted:
+        out = out * (1.0 - w + w * term)
+    return out
 
 
 class PathTask:
