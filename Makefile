@@ -22,7 +22,14 @@ $(VENV)/.installed: $(LOCK) pyproject.toml | $(BIN)/python
 
 install: $(VENV)/.installed
 
-install-test: $(VENV)/.installed
+# The tests also run MuJoCo Warp on the CPU (the optional [gpu] extra, its own lock).
+GPU_LOCK := requirements-gpu.lock
+$(VENV)/.installed-gpu: $(GPU_LOCK) $(VENV)/.installed
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r $(GPU_LOCK)
+	$(BIN)/python -m pip check
+	touch $@
+
+install-test: $(VENV)/.installed-gpu
 
 # Regenerate the lock after changing dependencies in pyproject.toml (a deliberate change:
 # commit the new lock with it). pip's own configuration on this machine supplies the CPU
@@ -31,6 +38,8 @@ lock: $(BIN)/python
 	$(BIN)/python -m pip install -q pip-tools
 	$(BIN)/pip-compile -q --generate-hashes --allow-unsafe --extra dev --strip-extras \
 	  -o $(LOCK) pyproject.toml
+	$(BIN)/pip-compile -q --generate-hashes --allow-unsafe --strip-extras \
+	  -o $(GPU_LOCK) requirements-gpu.in
 
 run: install
 	$(BIN)/python -m app
