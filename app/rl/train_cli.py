@@ -24,7 +24,9 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
     p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
-    p.add_argument("--workers", type=int, default=EnvConfig.num_workers)
+    p.add_argument("--workers", type=int, default=EnvConfig.num_workers,
+                   help="worker processes stepping the worlds (C MuJoCo; --backend warp "
+                        "steps all of them as one batch in this process)")
     p.add_argument("--backend", choices=("mujoco", "warp"), default=EnvConfig.backend,
                    help="physics engine: C MuJoCo, or MuJoCo Warp (pip install -e '.[gpu]')")
     p.add_argument("--seed", type=int, default=0)
