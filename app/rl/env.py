@@ -268,14 +268,13 @@ class WorldBatch:
     def _step_worlds(self, applied: np.ndarray, conversion: str) -> np.ndarray:
         """One control period of every world (C MuJoCo here, or all at once with Warp);
         True where the physics had to reset a world."""
-        everyone = np.arange(self.n)
         if self.warp is not None:
             crashed = self.warp.step_device(applied, conversion)
             self.times += CONTROL_DT
             self._read(self.xp.arange(self.n))
             return crashed
         errors, qpos = step_worlds(self.worlds, applied, conversion)
-        self._read(everyone, qpos)
+        self._read(np.arange(self.n), qpos)
         return np.array([e is not None for e in errors])
 
     def step(self, actions: np.ndarray):

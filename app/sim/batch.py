@@ -126,12 +126,7 @@ def run_firmware(worlds: list[World], q: np.ndarray, twists: np.ndarray, lateral
     w0, n = worlds[0], len(worlds)
     fw = w0._fw
     slots = slice(2 * w0._index, 2 * (w0._index + n))
-    legs = q[:, w0._leg_cols]  # (n, robot, side, hip/knee)
-    measured = measured_leg_length(legs[..., 0], legs[..., 1]).reshape(2 * n, 2)
-    wheels, hips, regain = fw.step(slots, twists.reshape(2 * n, 2),
-                                   q[:, w0._roll_cols].reshape(2 * n), measured)
-    # Per robot: hips, knees (j2 = -2 j1), wheels; then in actuator order.
-    ctrl = np.concatenate([hips, -2 * hips, wheels], axis=1).reshape(n, -1)[:, w0._ctrl_order]
+    ctrl, regain = firmware_targets(w0, fw, slots, q, twists)
     if np.count_nonzero(regain):
         slot = regain.nonzero()[0]
         for s, scale in zip(slot.tolist(), fw.gain_scale(slot + slots.start).tolist(),
@@ -143,6 +138,26 @@ def run_firmware(worlds: list[World], q: np.ndarray, twists: np.ndarray, lateral
         if w.spring is not None:
             w.spring.apply(w.model, w.data)
     return ctrl
+
+
+def firmware_targets(w0: World, fw, slots: slice, q, twists):
+    """One firmware step of the robots in ``slots`` of ``fw`` (two per world, laid out as
+    ``w0``) at qpos ``q`` (n, nq) for body twists (n, robot, (v, w)): the actuator targets
+    (n, nu) and the slots whose leg gains must be rescheduled. numpy or torch (the Warp
+    backend's device firmware)."""
+    n = len(q)
+    legs = q[:, w0._leg_cols]  # (n, robot, side, hip/knee)
+    measured = measured_leg_length(legs[..., 0], legs[..., 1]).reshape(2 * n, 2)
+    wheels, hips, regain = fw.step(slots, twists.reshape(2 * n, 2),
+                                   q[:, w0._roll_cols].reshape(2 * n), measured)
+    # Per robot: hips, knees (j2 = -2 j1), wheels; then in actuator order.
+    ctrl = fw.xp.concatenate([hips, -2 * hips, wheels], axis=1).reshape(n, -1)
+    return ctrl[:, w0._ctrl_order], regain
+
+
+def unstable_error(t: float) -> str:
+    """The physics error of a world reset after its state became NaN near time ``t``."""
+    return f"physics became unstable (NaN) near t={t:.2f} s; the world was reset"
 
 
 def write_ctrl(worlds: list[World], ctrl: np.ndarray, set_prev: bool = False) -> None:
@@ -177,8 +192,7 @@ def advance(worlds: list[World], ctrl: np.ndarray) -> tuple[list[str | None], np
     bad = np.logical_or.reduce(warn, axis=1) | ~np.isfinite(np.add.reduce(q, axis=1))
     errors: list[str | None] = [None] * len(worlds)
     for i in bad.nonzero()[0].tolist():
-        errors[i] = (f"physics became unstable (NaN) near t={t0[i]:.2f} s; "
-                     "the world was reset")
+        errors[i] = unstable_error(t0[i])
         worlds[i].reset()
         q[i] = worlds[i].data.qpos
     return errors, q

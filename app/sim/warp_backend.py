@@ -25,8 +25,15 @@ import numpy as np
 
 from app.arrays import namespace
 from app.model import scene
-from app.sim.batch import CONTROL_DT, DECIMATION, planar_poses_of, twists_from_commands
-from app.sim.lowlevel import FirmwareBatch, measured_leg_length
+from app.sim.batch import (
+    CONTROL_DT,
+    DECIMATION,
+    firmware_targets,
+    planar_poses_of,
+    twists_from_commands,
+    unstable_error,
+)
+from app.sim.lowlevel import FirmwareBatch
 from app.sim.world import World
 
 # Model fields that differ between training worlds (checked by a test against every field
@@ -54,7 +61,7 @@ class WarpPhysics:
         try:
             import warp as wp
 
-            wp.config.quiet = True  # warp < 1.12; later ones have log levels
+            wp.config.quiet = True  # older warp-lang; 1.20 has log levels instead
             wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
             import mujoco_warp as mjw
         except ImportError as exc:
@@ -62,7 +69,7 @@ class WarpPhysics:
                               "pip install -e '.[gpu]' (mujoco-warp)") from exc
         import torch
 
-        self.wp, self.mjw, self.torch = wp, mjw, torch
+        self.wp, self.mjw = wp, mjw
         self.worlds = worlds
         self.n = n = len(worlds)
         self.device = device or ("cuda" if wp.is_cuda_available() else "cpu")
@@ -152,13 +159,9 @@ class WarpPhysics:
         return crashed
 
     def _firmware(self, q, twists):
-        """The robots' firmware on the device (app/sim/batch.py run_firmware's steps): the
-        actuator targets (n, nu); reschedules the leg gains in the batched model."""
-        w0, n = self.w0, self.n
-        legs = q[:, w0._leg_cols]  # (n, robot, side, hip/knee)
-        measured = measured_leg_length(legs[..., 0], legs[..., 1]).reshape(2 * n, 2)
-        wheels, hips, regain = self.firmware.step(slice(None), twists.reshape(2 * n, 2),
-                                                  q[:, w0._roll_cols].reshape(2 * n), measured)
+        """The robots' firmware on the device: the actuator targets (n, nu); reschedules the
+        leg gains in the batched model (World._set_leg_gains on the host)."""
+        ctrl, regain = firmware_targets(self.w0, self.firmware, slice(None), q, twists)
         if bool(regain.any()):
             slot = regain.nonzero().reshape(-1)
             scale = self.firmware.gain_scale(slot).float()[:, None]
@@ -166,9 +169,7 @@ class WarpPhysics:
             self._gainprm[world, acts, 0] = scene.LEG_KP * scale
             self._biasprm[world, acts, 1] = -scene.LEG_KP * scale
             self._biasprm[world, acts, 2] = -scene.LEG_KV * scale
-        # Per robot: hips, knees (j2 = -2 j1), wheels; then in actuator order.
-        ctrl = self.xp.concatenate([hips, -2 * hips, wheels], axis=1).reshape(n, -1)
-        return ctrl[:, w0._ctrl_order]
+        return ctrl
 
     def _stale(self) -> np.ndarray:
         """Worlds whose MjData changed behind our back (a reset: new time and positions).
@@ -203,8 +204,7 @@ class WarpPhysics:
                 w._state = None
             self._written[i] = d.time
             self._qpos[i] = d.qpos
-            errors.append(f"physics became unstable (NaN) near t={t0[i]:.2f} s; the world "
-                          "was reset" if crashed[i] else None)
+            errors.append(unstable_error(t0[i]) if crashed[i] else None)
         return errors
 
 
