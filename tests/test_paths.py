@@ -477,6 +477,34 @@ def test_training_validation_and_test_routes_never_overlap():
         assert a.shape != b.shape or not np.allclose(a, b)
 
 
+def _reversals(pts: np.ndarray, tighter_than: float) -> int:
+    """How often the curvature changes sign between stretches curved tighter than this
+    radius."""
+    k = paths.curvature(pts)
+    signs = np.sign(k[np.abs(k) > 1.0 / tighter_than])
+    return int((np.diff(signs) != 0).sum())
+
+
+def test_reversal_routes_turn_back_and_forth_at_tight_radii_for_training_only():
+    """``train --reversal-routes N``: routes of back-to-back opposite arcs at 0.8-1.5 m radius
+    from a training-only seed stream, added after the 30 usual routes."""
+    from app.rl.env import training_paths
+    from app.rl.routes import MIN_RADIUS, REVERSAL_RADIUS, REVERSALS, TRAIN, routes
+    from app.rl.validate import validation_paths
+
+    rev, usual = routes(6, 0, REVERSALS), routes(6, 0, TRAIN)
+    assert [n for n, _ in rev] == [f"reversal_0_{i}" for i in range(6)]
+    counts = [_reversals(p, REVERSAL_RADIUS * 1.05) for _, p in rev]
+    assert min(counts) >= 4 and sum(counts) > 3 * sum(_reversals(p, 1.575) for _, p in usual)
+    assert max(np.abs(paths.curvature(p)).max() for _, p in rev) <= 1 / MIN_RADIUS * 1.02
+    held_out = validation_paths(3) + validation_paths(3, test=True)
+    assert not {tuple(np.round(p[5], 6)) for _, p in rev} & {
+        tuple(np.round(p[5], 6)) for _, p in usual + held_out}
+    with_them = training_paths(reversals=3)
+    assert [n for n, _ in with_them] == [n for n, _ in training_paths()] + [
+        "reversal_0_0", "reversal_0_1", "reversal_0_2"]
+
+
 def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     """``app.rl.validate --kinds``: path kinds the route generator does not make, dense and
     0.1 m spaced, none tighter than the drawing tool's radius, and the classical baseline

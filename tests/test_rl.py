@@ -214,13 +214,23 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     assert not (tmp_path / "refused").exists()
 
 
+def test_train_reversal_routes_join_the_training_paths():
+    from app.rl.train_cli import _parser, config_from_args
+
+    names = [n for n, _ in config_from_args(_parser().parse_args(
+        ["--reversal-routes", "4"])).env.paths]
+    usual = [n for n, _ in config_from_args(_parser().parse_args([])).env.paths]
+    assert len(usual) == 32 and names == usual + [f"reversal_0_{i}" for i in range(4)]
+
+
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
                         ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
                         ("--yaw-rate", "integral"), ("--hidden-dims", "0,64"),
                         ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8"), ("--gamma", "1"),
-                        ("--gamma", "nan")):
+                        ("--gamma", "nan"), ("--reversal-routes", "-1"),
+                        ("--reversal-routes", "5 --paths straight")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

@@ -30,7 +30,7 @@ import numpy as np
 from app import paths as P
 from app.layouts import CRITIC, actor_dim, layout
 from app.model import dimensions as D
-from app.rl.routes import TRAIN, routes
+from app.rl.routes import REVERSALS, TRAIN, routes
 from app.rl.workers import WorkerPool
 from app.side import side_estimate
 from app.sim.batch import planar_poses_of, step_worlds
@@ -56,13 +56,15 @@ CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics"
 EPISODE_FIELDS = ("return", "length") + CAUSES + tuple(f"term_{t}" for t in TERM_NAMES)
 
 
-def training_paths(seed: int = 0, count: int = 30) -> list[tuple[str, np.ndarray]]:
-    """The paper's training path (and its mirror) and ``count`` generated routes (turns
-    down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py). None of them is
-    an evaluation path; validation uses another seed stream."""
+def training_paths(seed: int = 0, count: int = 30, reversals: int = 0
+                   ) -> list[tuple[str, np.ndarray]]:
+    """The paper's training path (and its mirror), ``count`` generated routes (turns
+    down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py) and
+    ``reversals`` routes of back-to-back opposite arcs (routes.reversal_pieces). None of
+    them is an evaluation path; validation uses another seed stream."""
     mirror = GRADUAL_SINE * [1.0, -1.0]
     return [("gradual_sine", GRADUAL_SINE), ("gradual_sine_mirrored", mirror),
-            *routes(count, seed, TRAIN)]
+            *routes(count, seed, TRAIN), *routes(reversals, seed, REVERSALS)]
 
 
 @dataclass

@@ -3,7 +3,8 @@ to the drawing tool's minimum radius (0.8 m), S-bends, 180-degree turns and lane
 at 0.005 m and 0.1 m spacing, in any direction.
 
 Training and validation draw from disjoint seed streams (``TRAIN`` and ``VALIDATION``), and
-neither is a ``table`` path or a file in ``paths/``.
+neither is a ``table`` path or a file in ``paths/``. ``REVERSALS`` is a training-only stream
+of :func:`reversal_pieces` routes (``train --reversal-routes``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from app import paths as P
 
 MIN_RADIUS = 0.8  # m, the drawing tool's smoothing radius
 TRAIN, VALIDATION, TEST = 0, 1, 2  # seed streams (TEST: for the figures, never selected on)
+REVERSALS = 3  # training only: routes of back-to-back opposite arcs (reversal_pieces)
+REVERSAL_RADIUS = 1.5  # m: the widest arc of a reversal route
 
 
 def _radius(rng: np.random.Generator, low: float, high: float) -> float:
@@ -50,17 +53,39 @@ def random_pieces(rng: np.random.Generator, length: float) -> list[tuple[float, 
     return pieces
 
 
+def reversal_pieces(rng: np.random.Generator, length: float) -> list[tuple[float, float]]:
+    """(length, curvature) pieces: a lead-in straight, then arcs of 0.8-1.5 m radius, each
+    turning the other way from the last, mostly with no straight between. Why: the paper
+    layout's failures gather where the curvature reverses at the tightest radii (it sees
+    the reversal only once the heading error has grown), and a route of
+    :func:`random_pieces` holds such a reversal in 14% of routes (policies/TRAINING_LOG.md)."""
+    pieces = [(float(rng.uniform(1.0, 1.5)), 0.0)]
+    total, sign = pieces[0][0], 1.0 if rng.random() < 0.5 else -1.0
+    while total < length:
+        r, a = _radius(rng, MIN_RADIUS, REVERSAL_RADIUS), float(rng.uniform(0.5, 1.6))
+        new = [(r * a, sign / r)]
+        if rng.random() < 0.25:
+            new.append((float(rng.uniform(0.2, 1.0)), 0.0))
+        pieces += new
+        total += sum(p[0] for p in new)
+        sign = -sign
+    pieces.append((1.0, 0.0))
+    return pieces
+
+
 def random_route(rng: np.random.Generator, length: float = 14.0,
-                 dense_fraction: float = 0.6) -> np.ndarray:
+                 dense_fraction: float = 0.6, pieces=random_pieces) -> np.ndarray:
     """One path of about ``length`` metres from the origin in a random direction."""
     spacing = 0.005 if rng.random() < dense_fraction else 0.1
     yaw = float(rng.uniform(-math.pi, math.pi))
-    return P._arc_line(random_pieces(rng, length), spacing, start=(0.0, 0.0, yaw))
+    return P._arc_line(pieces(rng, length), spacing, start=(0.0, 0.0, yaw))
 
 
 def routes(count: int, seed: int, stream: int = TRAIN, length: float = 14.0
            ) -> list[tuple[str, np.ndarray]]:
     """``count`` named paths from a seed stream (training and validation never overlap)."""
     rng = np.random.default_rng([stream, seed])
-    kind = {TRAIN: "train", VALIDATION: "val", TEST: "test"}[stream]
-    return [(f"{kind}_{seed}_{i}", random_route(rng, length)) for i in range(count)]
+    kind = {TRAIN: "train", VALIDATION: "val", TEST: "test", REVERSALS: "reversal"}[stream]
+    pieces = reversal_pieces if stream == REVERSALS else random_pieces
+    return [(f"{kind}_{seed}_{i}", random_route(rng, length, pieces=pieces))
+            for i in range(count)]

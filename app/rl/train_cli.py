@@ -13,7 +13,7 @@ from app.cli import EXIT_INTERRUPTED, terminate_on_signals
 from app.layouts import LAYOUTS, mirror
 from app.paths import straight
 from app.rl import train as T
-from app.rl.env import EnvConfig
+from app.rl.env import EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
 from app.task import FOLLOWER_ACTIONS, REWARDS, YAW_RATES, TaskConfig
@@ -35,6 +35,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
+    p.add_argument("--reversal-routes", type=int, default=0, metavar="N",
+                   help="add N generated routes of back-to-back arcs of opposite curvature at "
+                        "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the 30 "
+                        "training routes; with --paths routes")
     _task_flags(p)
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
@@ -118,9 +122,14 @@ def _hidden_dims(text: str) -> tuple[int, ...]:
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
 
 
+MAX_REVERSAL_ROUTES = 200  # each is a 14 m path the workers hold and search
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    straight_task = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
+    path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
                      "heading_offset": 0.05} if args.paths == "straight" else {}
+    if args.reversal_routes:
+        path_set = {"paths": training_paths(reversals=args.reversal_routes)}
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
@@ -131,7 +140,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
-                      **straight_task),
+                      **path_set),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
                       init_std=tuple(v * args.std_scale * (k if args.yaw_rate == "delta"
@@ -172,6 +181,10 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
+    if not 0 <= args.reversal_routes <= MAX_REVERSAL_ROUTES:
+        p.error(f"--reversal-routes: must be 0 to {MAX_REVERSAL_ROUTES}")
+    if args.reversal_routes and args.paths != "routes":
+        p.error("--reversal-routes: adds to the generated routes (--paths routes)")
     if not 0.0 <= args.bumps <= 1.0:  # also refuses nan
         p.error("--bumps: must be a share in 0..1")
     if not 0.9 <= args.gamma < 1.0:  # also refuses nan
