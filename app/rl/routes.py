@@ -10,6 +10,7 @@ of :func:`reversal_pieces` routes (``train --reversal-routes``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -73,8 +74,11 @@ def reversal_pieces(rng: np.random.Generator, length: float) -> list[tuple[float
     return pieces
 
 
+Pieces = Callable[[np.random.Generator, float], list[tuple[float, float]]]
+
+
 def random_route(rng: np.random.Generator, length: float = 14.0,
-                 dense_fraction: float = 0.6, pieces=random_pieces) -> np.ndarray:
+                 dense_fraction: float = 0.6, pieces: Pieces = random_pieces) -> np.ndarray:
     """One path of about ``length`` metres from the origin in a random direction."""
     spacing = 0.005 if rng.random() < dense_fraction else 0.1
     yaw = float(rng.uniform(-math.pi, math.pi))
@@ -85,7 +89,11 @@ def routes(count: int, seed: int, stream: int = TRAIN, length: float = 14.0
            ) -> list[tuple[str, np.ndarray]]:
     """``count`` named paths from a seed stream (training and validation never overlap)."""
     rng = np.random.default_rng([stream, seed])
-    kind = {TRAIN: "train", VALIDATION: "val", TEST: "test", REVERSALS: "reversal"}[stream]
-    pieces = reversal_pieces if stream == REVERSALS else random_pieces
+    kind, pieces = STREAMS[stream]
     return [(f"{kind}_{seed}_{i}", random_route(rng, length, pieces=pieces))
             for i in range(count)]
+
+
+STREAMS: dict[int, tuple[str, Pieces]] = {  # seed stream: route names, how they are made
+    TRAIN: ("train", random_pieces), VALIDATION: ("val", random_pieces),
+    TEST: ("test", random_pieces), REVERSALS: ("reversal", reversal_pieces)}

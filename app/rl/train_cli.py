@@ -120,15 +120,15 @@ def _hidden_dims(text: str) -> tuple[int, ...]:
 # --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
 # starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
-
-
 MAX_REVERSAL_ROUTES = 200  # each is a 14 m path the workers hold and search
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
-                     "heading_offset": 0.05} if args.paths == "straight" else {}
-    if args.reversal_routes:
+    path_set = {}  # EnvConfig's own: the usual training paths
+    if args.paths == "straight":
+        path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
+                    "heading_offset": 0.05}
+    elif args.reversal_routes:
         path_set = {"paths": training_paths(reversals=args.reversal_routes)}
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
