@@ -41,7 +41,7 @@ from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
            "node_action_from_follower_speed", "FOLLOWER_ACTIONS",
-           "observation_noise", "REWARDS"]
+           "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE"]
 
 OBS_DIM = 17
 EXTRA_DIM = 9
@@ -73,6 +73,11 @@ BALANCE_SCALE = 0.1
 # The precise tracking term's own heading factor is half as steep (half of it decays over
 # 0.3 rad), and paper-layout policies held 0.08-0.09 rad through steady turns under it.
 HEADING_SCALE = 0.05
+# m/s: the precise reward pays for speed along the path up to this (--speed-cap). The
+# default is the ego's speed limit; trained policies then carry the payload at 0.45-0.5 m/s.
+# A paper-layout run capped at 0.35 tracked worse, not better (policies/TRAINING_LOG.md).
+SPEED_CAP = float(ACTION_LIMITS[0])
+SPEED_CAP_RANGE = (0.1, SPEED_CAP)
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -180,6 +185,7 @@ class TaskConfig:
     distance_weight: float = 0.0  # precise only: share of the reward that holds the formation
     balance_weight: float = 0.0  # precise only: share that keeps the payload's yaw balanced
     heading_weight: float = 0.0  # precise only: share that pays for the heading alone
+    speed_cap: float = SPEED_CAP  # precise only: m/s along the path beyond which it pays no more
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -191,6 +197,12 @@ class TaskConfig:
             if w and self.reward != "precise":
                 raise ValueError(f"{name}: the paper's reward is kept exactly; "
                                  "use it with the precise reward")
+        cap, (low, high) = self.speed_cap, SPEED_CAP_RANGE
+        if not (isinstance(cap, (int, float)) and low <= cap <= high):
+            raise ValueError(f"speed_cap: must be {low} to {high} m/s, got {cap!r}")
+        if cap != SPEED_CAP and self.reward != "precise":
+            raise ValueError("speed_cap: the paper's reward is kept exactly; use it with the "
+                             "precise reward")
 
     @classmethod
     def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
@@ -262,7 +274,8 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
                  prev_action, d_r, dropped, off_path, imbalance=0.0,
                  distance_weight: float = 0.0, balance_weight: float = 0.0,
-                 heading_weight: float = 0.0) -> dict[str, np.ndarray]:
+                 heading_weight: float = 0.0, speed_cap: float = SPEED_CAP
+                 ) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -285,7 +298,8 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     without it, policies closed from 0.55 to 0.50 m over 11 s while tracking to a
     centimetre); ``balance_weight``, ``balance`` T_b = exp(-|imbalance| / BALANCE_SCALE),
     imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f) (inputs 8 and 9; why: BALANCE_SCALE);
-    ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE).
+    ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE). ``speed_cap``
+    (precise only; SPEED_CAP) clips v_along: no pay for going faster than it.
     """
     xp = namespace(d_r, action)
     smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
@@ -304,7 +318,7 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
         ec, eh = xp.abs(geo_cte), xp.abs(geo_he)
         track = ((0.5 * xp.exp(-ec / 0.02) + 0.3 * xp.exp(-ec / 0.1) + 0.2 * xp.exp(-ec / 0.3))
                  * (0.5 * xp.exp(-eh / 0.05) + 0.5 * xp.exp(-eh / 0.3)))
-        positive = (4.0 * xp.clip(v_along, -0.5, 0.5) * (0.2 + 0.8 * track) * smooth
+        positive = (4.0 * xp.clip(v_along, -speed_cap, speed_cap) * (0.2 + 0.8 * track) * smooth
                     * _shares((distance_weight, formation), (balance_weight, balance),
                               (heading_weight, heading)))
         failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
@@ -404,7 +418,8 @@ class PathTask:
                              imbalance=obs[:, 8] - obs[:, 9],
                              distance_weight=self.config.distance_weight,
                              balance_weight=self.config.balance_weight,
-                             heading_weight=self.config.heading_weight)
+                             heading_weight=self.config.heading_weight,
+                             speed_cap=self.config.speed_cap)
         if action is not None:
             self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

@@ -230,7 +230,8 @@ def test_train_flag_errors_are_one_line():
                         ("--yaw-rate", "integral"), ("--hidden-dims", "0,64"),
                         ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8"), ("--gamma", "1"),
                         ("--gamma", "nan"), ("--reversal-routes", "-1"),
-                        ("--reversal-routes", "5 --paths straight")):
+                        ("--reversal-routes", "5 --paths straight"), ("--speed-cap", "0.05"),
+                        ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)
@@ -383,3 +384,12 @@ class _Constant(torch.nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.value.expand(obs.shape[0], -1)
+
+
+def test_ship_takes_a_numbered_export_or_the_runs_final_policy(tmp_path):
+    from app.rl.ship import chosen_export
+
+    (tmp_path / "summary.json").write_text(json.dumps({"last_iteration": 1633}))
+    assert chosen_export(tmp_path, "final") == (tmp_path, 1633, tmp_path / "final.pt")
+    assert chosen_export(tmp_path, "export_1499") == (tmp_path / "export_1499", 1499,
+                                                      tmp_path / "model_1499.pt")

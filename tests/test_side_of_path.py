@@ -55,14 +55,34 @@ def _shipped(folder: Path) -> tuple[PolicyController, dict]:
     return PolicyController.load(folder / "policy.pt"), card
 
 
-def test_the_shipped_paper_policy_cannot_steer_back_from_an_offset():
+def _steers_back(ctrl: PolicyController, offset: float, settle: int = 150, hold: int = 50
+                 ) -> None:
+    """Started ``offset`` metres off a straight path (S1, mid height), never ending the
+    episode, and within 15 mm of it from step ``settle`` for ``hold`` steps."""
+    path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
+    config = replace(sim_config_for(path, "S1", "mid", 0), start=(0.6, offset, 0.0))
+    episode = Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path))
+    for k in range(settle + hold):
+        step = episode.step()
+        assert not step.done
+        if k >= settle:
+            assert abs(step.result.geo_cte[0]) < 0.015, (offset, k)
+
+
+def test_the_shipped_paper_policy_steers_back_only_with_its_side_memory():
+    """A speed_side policy (app/side.py) carries the side in the node's unused v_fx - v_fy
+    and steers back from either side of the path (one side guessed wrong at first). One
+    without it gets the same 17 inputs on both sides, and a mirror-symmetric actor then
+    commands no turn at all: the offset stays (the card's known_limits)."""
     ctrl, card = _shipped(ROOT / "policies")
     assert card["layout"]["name"] == "paper"
+    if card["config"]["env"].get("follower_action") == "speed_side":
+        for offset in (0.1, -0.1):
+            _steers_back(ctrl, offset)
+        return
     obs, _ = _inputs_at_offset(0.1)
     cmd = ctrl.act(ControlInput(0.0, np.zeros((3, 3)), obs, None))
     if card["layout"].get("mirror_symmetric"):
-        # The input is its own mirror image, so the symmetric actor's turn rates and lateral
-        # command are exactly zero: the offset stays (the card's known_limits).
         assert cmd[[1, 4]] == pytest.approx([0.0, 0.0], abs=1e-6)
         assert cmd[2] == pytest.approx(cmd[3], abs=1e-6)  # the node's v_fx = v_fy
     assert cmd[0] > 0.1  # it does drive on
@@ -71,14 +91,8 @@ def test_the_shipped_paper_policy_cannot_steer_back_from_an_offset():
 def test_the_preview_policy_steers_back_to_the_path_from_either_side():
     ctrl, card = _shipped(ROOT / "policies" / "preview")
     assert card["layout"]["name"] == "preview"
-    path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
     for offset in (0.1, -0.1):
         obs, extra = _inputs_at_offset(offset)
         turn = ctrl.act(ControlInput(0.0, np.zeros((3, 3)), obs, None, extra))[1]
         assert np.sign(turn) == -np.sign(offset) and abs(turn) > 0.05  # towards the path
-        config = replace(sim_config_for(path, "S1", "mid", 0), start=(0.6, offset, 0.0))
-        episode = Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path))
-        for _ in range(150):  # 3 s
-            step = episode.step()
-            assert not step.done
-        assert abs(step.result.geo_cte[0]) < 0.015
+        _steers_back(ctrl, offset, settle=149, hold=1)  # within 15 mm at 3 s

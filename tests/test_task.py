@@ -299,6 +299,40 @@ def test_a_joined_path_refuses_queries_without_parts():
     assert far[0] == joined.part_stop[0] - 1
 
 
+def test_speed_cap_pays_nothing_for_speed_beyond_it():
+    """--speed-cap: the precise reward grows with speed along the path up to the cap and no
+    further (the default cap, the ego's limit, is the reward as it was); refused outside its
+    range and with the paper's reward; passed by the CLI and the training env to the task."""
+    from app.rl.env import EnvConfig, WorldBatch
+    from app.rl.train_cli import _parser, config_from_args
+    from app.task import SPEED_CAP
+
+    a = np.zeros((1, 5))
+
+    def total(v, **cap):
+        return reward_terms("precise", e_c=np.array([0.01]), e_h=np.array([0.02]),
+                            geo_cte=np.array([0.01]), geo_he=np.array([0.02]),
+                            v_forward=np.array([v]), v_along=np.array([v]), action=a,
+                            prev_action=a, d_r=np.array([0.55]), dropped=np.array([False]),
+                            off_path=np.array([False]), **cap)["total"][0]
+    assert SPEED_CAP == 0.5 and total(0.6) == pytest.approx(total(0.5))
+    assert total(0.45) == pytest.approx(total(0.45, speed_cap=0.5))
+    assert total(0.45) > total(0.35)
+    assert total(0.45, speed_cap=0.35) == pytest.approx(total(0.35, speed_cap=0.35))
+    assert total(0.2, speed_cap=0.35) == pytest.approx(total(0.2))
+    assert total(0.2) < total(0.35, speed_cap=0.35)
+    assert total(-0.45, speed_cap=0.35) == pytest.approx(-total(0.35, speed_cap=0.35))
+    for bad in (0.05, 0.6, float("nan")):
+        with pytest.raises(ValueError, match="speed_cap"):
+            TaskConfig(reward="precise", speed_cap=bad)
+    with pytest.raises(ValueError, match="speed_cap"):
+        TaskConfig(reward="paper", speed_cap=0.3)
+    assert config_from_args(_parser().parse_args(["--speed-cap", "0.3"])).env.speed_cap == 0.3
+    env = EnvConfig(num_envs=2, num_workers=1, speed_cap=0.3,
+                    paths=[("s", P.straight(5.0, 0.005))])
+    assert WorldBatch(env, np.arange(2)).task.config.speed_cap == 0.3
+
+
 def test_episode_summary_reports_the_robot_distance_range():
     """eval's JSON (and validation's records) say how close the robots came, the failure
     the formation term is for: the follower held back opens the distance."""

@@ -39,6 +39,7 @@ from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
     PREV_ACTION,
+    SPEED_CAP,
     PathTask,
     TaskConfig,
     node_action_from_follower_speed,
@@ -76,6 +77,7 @@ class EnvConfig:
     distance_weight: float = 0.0  # precise: the formation term's share (task.reward_terms)
     balance_weight: float = 0.0  # precise: the yaw balance term's share (task.reward_terms)
     heading_weight: float = 0.0  # precise: the steep heading term's share (task.reward_terms)
+    speed_cap: float = SPEED_CAP  # precise: m/s along the path it pays for (task.reward_terms)
     obs_noise: float = 0.005  # sigma (m, rad, m/s): the paper's 0.05 swamps cm tracking
     action_noise: float = 0.02
     payload_friction: tuple[float, float] = (0.4, 0.7)
@@ -125,7 +127,8 @@ class WorldBatch:
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward,
                               distance_weight=config.distance_weight,
                               balance_weight=config.balance_weight,
-                              heading_weight=config.heading_weight)
+                              heading_weight=config.heading_weight,
+                              speed_cap=config.speed_cap)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # The worlds share one firmware batch: their robots' firmware is one numpy

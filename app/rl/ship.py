@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from app.task import ACTION_LIMITS, ACTION_NAMES
+from app.task import ACTION_LIMITS, ACTION_NAMES, SPEED_CAP
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -35,29 +35,27 @@ LAYOUT_LIMITS = {
         "formation's own relative poses. A payload d outside an arc of radius R and one d "
         "inside an arc of radius R + 2d, both aligned with the path, give the same 17 numbers "
         "but need opposite corrections, and the node is memoryless (no state but the previous "
-        "action). So a policy for this layout can hold a heading and anticipate turns, but "
+        "action). So a policy for this layout without memory can hold a heading and "
+        "anticipate turns, but "
         "cannot steer back from a known side: an offset that builds up on a long arc (a "
         "heading lag of a few hundredths of a radian) is not corrected, which is where its "
         "CTE is largest (Table I's constant-curvature paths, the paper's own 0.23-0.28 m "
         "there). Measured (tests/test_side_of_path.py): aligned with a straight path at an "
         "offset d, the 17 inputs are the same for +d and -d, and a mirror-symmetric actor "
         "then commands no turn at all (w_e = w_f = 0), so the offset is an equilibrium: "
-        "started 0.05 or 0.1 m to either side of a straight path (S1, mid height), the "
-        "shipped policy still holds it 10 s later (0.100 -> 0.098-0.102 m), where the preview "
-        "policy is back within 5 mm in 2 s. The preview layout adds the signed error and the "
-        "path ahead for that reason. (Tried since: the node uses only v_fx + v_fy, and feeds "
+        "started 0.05 or 0.1 m to either side of a straight path (S1, mid height), a policy "
+        "without memory (the card shipped until 2026-12-22, --follower-action speed) still "
+        "held it 10 s later (0.100 -> 0.098-0.102 m). The preview layout adds the signed "
+        "error and the path ahead for that reason. The node uses only v_fx + v_fy and feeds "
         "the clipped v_fx and v_fy back as inputs 5 and 6, so v_fx - v_fy is a one-number "
-        "memory the node already carries. --follower-action speed_side (app/side.py) writes "
+        "memory the node already carries: --follower-action speed_side (app/side.py) writes "
         "an estimate of the signed error there, dead-reckoned from the last command, bounded "
-        "by e_c and flipped when e_c outgrows it by 6 cm; a controller steering on it tracks "
-        "as well as one told the true side. Two seeds trained with it on the earlier "
-        "physics (5.56 M steps each) steer back from either side of a straight path, but on "
-        "validation complete 20-22 and 10-12 of 24 with drops. On the corrected physics a "
-        "run with it and the formation term (7.10 M steps) completes all 24 test episodes "
-        "and tracks the 0.1 m-spaced ones at CTE 0.0385 (this policy: 0.10, drifting to one "
-        "side through gentle arcs), but loses 1-2 of 36 validation episodes at full height "
-        "and holds the payload more yawed (HE 0.083-0.086 against 0.067): not shipped; "
-        "policies/TRAINING_LOG.md.) "
+        "by e_c and flipped when e_c outgrows it by 6 cm. A speed_side policy steers back "
+        "from either side (tests/test_side_of_path.py): started 0.1 m left of a straight "
+        "path the policy shipped on 2026-12-22 is within 3 mm after 2 s; 0.1 m right it "
+        "first guesses the wrong side and moves away (0.166 m at 1 s) before the estimate "
+        "flips, and is within 1 mm at 3 s. On a path of 0.1 m spacing a crossing can be "
+        "missed (app/side.py's known limit). "
         "Second, the node's follower formula ((v_fx + v_fy) - (B + D)) / (cos d - sin d) is "
         "singular at d = yaw_e - yaw_f = 45 deg, and a left turn of radius R holds d = "
         "2 asin(0.275 / R): 40 deg at the app's 0.8 m minimum radius, where any error in the "
@@ -150,6 +148,7 @@ def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
         "reward_distance_weight": config["env"].get("distance_weight", 0.0),
         "reward_balance_weight": config["env"].get("balance_weight", 0.0),
         "reward_heading_weight": config["env"].get("heading_weight", 0.0),
+        "reward_speed_cap": config["env"].get("speed_cap", SPEED_CAP),
         "training_bump_share": config["env"].get("bump_fraction", 0.0),
         "action": list(ACTION_NAMES),
         "action_limits": ACTION_LIMITS.tolist(),
@@ -177,10 +176,21 @@ def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
     return card
 
 
+def chosen_export(run: Path, export: str) -> tuple[Path, int, Path]:
+    """The folder holding the chosen policy, its iteration and its checkpoint. ``final``:
+    the policy the run exported at its end (train.py), whose folder is the run itself."""
+    if export == "final":
+        last = json.loads((run / "summary.json").read_text())["last_iteration"]
+        return run, int(last), run / "final.pt"
+    iteration = int(export.split("_")[1])
+    return run / export, iteration, run / f"model_{iteration}.pt"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
     p.add_argument("run", help="training run folder (runs/...)")
-    p.add_argument("--export", required=True, help="export folder in the run (export_N)")
+    p.add_argument("--export", required=True,
+                   help="export folder in the run (export_N), or final: its last policy")
     p.add_argument("--out", default=str(ROOT / "policies"), help="folder to ship into")
     p.add_argument("--skip-table", action="store_true")
     p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
@@ -193,12 +203,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="what other seeds of the same recipe gave (for the card)")
     args = p.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
-    export = run / args.export
-    iteration = int(args.export.split("_")[1])
+    export, iteration, checkpoint = chosen_export(run, args.export)
     out.mkdir(parents=True, exist_ok=True)
     for name in ("policy.pt", "policy.onnx"):
         shutil.copy(export / name, out / name)
-    shutil.copy(run / f"model_{iteration}.pt", out / "checkpoint.pt")
+    shutil.copy(checkpoint, out / "checkpoint.pt")
     lay = json.loads((export / "layout.json").read_text())
     rows = read_curve(run)
     if args.previous:
@@ -209,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     plot_curve({run.name: rows}, out / "training_curve.png", (run.name, iteration))
     (out / "training_curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     config = json.loads((run / "config.json").read_text())
-    validation = read_validation(Path(args.validation), args.export) if args.validation \
+    validation = read_validation(Path(args.validation), export.name) if args.validation \
         else None
     results = []
     if not args.skip_table:
@@ -220,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         results = json.loads((out / "table_policy.json").read_text())["results"]
     card = build_card(lay, config, rows, iteration, args, validation, results)
     if args.test:
-        card["test"] = read_validation(Path(args.test), args.export)
+        card["test"] = read_validation(Path(args.test), export.name)
     if args.seeds:
         card["seeds"] = args.seeds
     (out / "policy.json").write_text(json.dumps(card, indent=1))

@@ -16,7 +16,7 @@ from app.rl import train as T
 from app.rl.env import EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
-from app.task import FOLLOWER_ACTIONS, REWARDS, YAW_RATES, TaskConfig
+from app.task import FOLLOWER_ACTIONS, REWARDS, SPEED_CAP_RANGE, YAW_RATES, TaskConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -88,6 +88,10 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heading-weight", type=float, default=EnvConfig.heading_weight,
                    help="precise reward: this share of it (0..1) pays for the payload's "
                         "heading at the 0.05 rad scale (app/task.py reward_terms)")
+    p.add_argument("--speed-cap", type=float, default=EnvConfig.speed_cap, metavar="M_PER_S",
+                   help="precise reward: it pays for speed along the path up to this "
+                        f"({SPEED_CAP_RANGE[0]}-{SPEED_CAP_RANGE[1]} m/s; default the ego's "
+                        "limit), so the policy learns to carry the payload at about it")
     p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
                    help="this share (0..1) of training episodes gets one or two bumps across "
                         "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
@@ -136,7 +140,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       layout=args.layout, reward=args.reward,
                       distance_weight=args.distance_weight,
                       balance_weight=args.balance_weight,
-                      heading_weight=args.heading_weight, bump_fraction=args.bumps,
+                      heading_weight=args.heading_weight, speed_cap=args.speed_cap,
+                      bump_fraction=args.bumps,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -177,7 +182,8 @@ def main(argv: list[str]) -> int:
             p.error(f"--symmetric: {exc}")
     try:  # the task's own check of the weights and the reward they go with
         TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
-                   balance_weight=args.balance_weight, heading_weight=args.heading_weight)
+                   balance_weight=args.balance_weight, heading_weight=args.heading_weight,
+                   speed_cap=args.speed_cap)
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
