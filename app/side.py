@@ -10,9 +10,12 @@ network: the node runs unchanged.
 
 The estimate, :func:`side_estimate`, from the 17 inputs alone:
 
-* predict: last step's estimate plus the sideways motion the last command caused, the payload
-  moving at ``SPEED_GAIN`` x the commanded ego speed along its own heading (``-e_h`` from the
-  path): ``x - SPEED_GAIN v_e sin(e_h) dt``;
+* predict: last step's estimate plus the sideways motion the last command caused
+  (:func:`sideways_speed`, two models, the policy's card names its ``side_motion``):
+  ``heading``, the payload moving at ``SPEED_GAIN`` x the commanded ego speed along its own
+  heading (``-e_h`` from the path): ``x - SPEED_GAIN v_e sin(e_h) dt``; ``midpoint``, the
+  payload's centre moving as the midpoint of the two robots, each along its own heading
+  (inputs 9 and 10 give them relative to the payload) at the commanded ego speed;
 * measure: e_c is an upper bound of the true offset (the distance to the nearest waypoint,
   never less than the distance to the path), so a prediction larger than e_c is cut to it;
 * the side is the prediction's: it changes when the predicted offset crosses zero, or when
@@ -43,6 +46,13 @@ path (up to 5 cm) when the payload crosses the path, so the cut to e_c does not 
 estimate to zero and a crossing can be missed; the side is then wrong until the ``FLIP``
 gap opens (24% of the time the payload was over 1 cm off, on one traced 0.1 m route).
 
+Why ``midpoint``: in a turn the pair crabs (the follower runs inside the ego's circle), so the
+payload's yaw is not the direction it moves in, and ``heading`` drifts by up to 4 cm/s there:
+replaying the first shipped ``speed_side`` policy's episodes (S1 at mid height, the dense
+0.8 m U-turn and two validation routes), the error of the predicted sideways speed has an RMS
+of 0.005-0.008 m/s with ``midpoint`` and 0.012-0.031 with ``heading`` (mean over the U-turn
+-0.0007 against -0.019 m/s); with S2 at full height 0.018-0.029 against 0.025-0.046.
+
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
 """
@@ -56,8 +66,9 @@ from app.sim.world import CONTROL_DT
 SCALE = 0.5  # v_fx - v_fy = SCALE * estimate; |estimate| <= e_c < 0.5 m (the episode limit)
 SPEED_GAIN = 0.8  # payload sideways speed / (v_e sin(-e_h)): slopes 0.73-0.87 fitted on runs
 FLIP = 0.06  # m: e_c this much over the predicted offset means the side was wrong
+SIDE_MOTIONS = ("heading", "midpoint")  # the prediction's model of the payload's motion
 # The paper node's inputs this reads (app.task.OBS_NAMES).
-_E_H, _E_C, _V_E, _V_FX, _V_FY = 1, 2, 3, 5, 6
+_E_H, _E_C, _V_E, _V_FX, _V_FY, _YAW_EP, _YAW_PF = 1, 2, 3, 5, 6, 8, 9
 
 
 def _xp(a):
@@ -73,12 +84,25 @@ def remembered(obs):
     return (obs[..., _V_FX] - obs[..., _V_FY]) / SCALE
 
 
-def side_estimate(obs):
+def sideways_speed(obs, motion: str = "heading"):
+    """The payload's predicted speed to the left of the path (m/s) under the last command."""
+    xp = _xp(obs)
+    e_h, v_e = obs[..., _E_H], obs[..., _V_E]
+    if motion == "heading":
+        return -SPEED_GAIN * v_e * xp.sin(e_h)
+    if motion != "midpoint":
+        raise ValueError(f"side motion {motion!r}: one of {', '.join(SIDE_MOTIONS)}")
+    # yaw_e - desired = (yaw_e - yaw_p) - e_h; yaw_f - desired = -(yaw_p - yaw_f) - e_h
+    ego, follower = obs[..., _YAW_EP] - e_h, -obs[..., _YAW_PF] - e_h
+    return 0.5 * v_e * (xp.sin(ego) + xp.sin(follower))
+
+
+def side_estimate(obs, motion: str = "heading"):
     """The signed cross-track estimate (m, + left of the path) from the node's 17 inputs."""
     xp = _xp(obs)
-    z, e_h, v_e = obs[..., _E_C], obs[..., _E_H], obs[..., _V_E]
+    z, e_h = obs[..., _E_C], obs[..., _E_H]
     prev = remembered(obs)
-    moved = prev - SPEED_GAIN * CONTROL_DT * v_e * xp.sin(e_h)
+    moved = prev + CONTROL_DT * sideways_speed(obs, motion)
     size = xp.abs(moved)
     left = moved >= 0
     flip = z - size > FLIP

@@ -231,7 +231,8 @@ def test_train_flag_errors_are_one_line():
                         ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8"), ("--gamma", "1"),
                         ("--gamma", "nan"), ("--reversal-routes", "-1"),
                         ("--reversal-routes", "5 --paths straight"), ("--speed-cap", "0.05"),
-                        ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper")):
+                        ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
+                        ("--side-motion", "midpoint"), ("--side-motion", "sideways")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

@@ -21,8 +21,8 @@ from app.layouts import actor_normalisation, mirror
 from app.rl.env import EnvConfig, VecPathEnv
 from app.rl.routes import VALIDATION, routes
 from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
-from app.side import SCALE, remembered, side_estimate, split
-from app.sim.world import World
+from app.side import SCALE, SIDE_MOTIONS, remembered, side_estimate, sideways_speed, split
+from app.sim.world import CONTROL_DT, World
 from app.task import (
     ACTION_LIMITS,
     PREV_ACTION,
@@ -45,10 +45,12 @@ def _node_like_inputs(n: int, seed: int = 0) -> np.ndarray:
     return obs
 
 
-def test_the_estimate_is_one_function_for_numpy_and_torch_and_survives_the_nodes_clip():
+@pytest.mark.parametrize("motion", SIDE_MOTIONS)
+def test_the_estimate_is_one_function_for_numpy_and_torch_and_survives_the_nodes_clip(motion):
     obs = _node_like_inputs(256)
-    est = side_estimate(obs)
-    np.testing.assert_allclose(side_estimate(torch.as_tensor(obs)).numpy(), est, atol=1e-12)
+    est = side_estimate(obs, motion)
+    np.testing.assert_allclose(side_estimate(torch.as_tensor(obs), motion).numpy(), est,
+                               atol=1e-12)
     assert np.all(np.abs(est) <= obs[:, 2] + 1e-12)  # e_c bounds it
     first = np.all(obs[:, 5:7] == 0.0, axis=1)
     np.testing.assert_array_equal(est[first], np.where(obs[first, 1] < 0, -1, 1) * obs[first, 2])
@@ -145,16 +147,27 @@ def _speed_side_actor(seed: int = 0):
     return alg
 
 
-@pytest.mark.parametrize("yaw_rate", ["absolute", "delta"])
-def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, yaw_rate):
-    """... and with ``--yaw-rate delta`` adds the previous w_e, w_f (inputs 4 and 7) to the
-    network's, as training's action map does (task.yaw_rates_from_delta)."""
+@pytest.mark.parametrize(("yaw_rate", "motion"),
+                         [("absolute", "heading"), ("delta", "heading"),
+                          ("absolute", "midpoint")])
+def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, yaw_rate,
+                                                                    motion):
+    """... with the card's side motion, and with ``--yaw-rate delta`` adds the previous w_e,
+    w_f (inputs 4 and 7) to the network's, as training's action map does
+    (task.yaw_rates_from_delta)."""
+    import json
+
     from app.rl.policy_export import export
 
     alg = _speed_side_actor()
-    export(alg, tmp_path, "paper", "speed_side", yaw_rate)
+    export(alg, tmp_path, "paper", "speed_side", yaw_rate, motion)
+    assert json.loads((tmp_path / "layout.json").read_text())["side_motion"] == motion
     obs = _node_like_inputs(64, seed=3)
-    est = side_estimate(obs)
+    est = side_estimate(obs, motion)
+    # The two motions differ on these inputs, by more than the export's float32 error below.
+    assert np.abs(sideways_speed(obs, "heading") - sideways_speed(obs, "midpoint")).max() > 0.01
+    other = "midpoint" if motion == "heading" else "heading"
+    assert np.abs(est - side_estimate(obs, other)).max() > 1e-5
     offset, scale = actor_normalisation("paper", "speed_side")
     assert len(offset) == 18 and scale[17] == scale[2]
     with torch.no_grad():  # the network's own output on the 17 and the estimate
@@ -183,7 +196,7 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
     m = mirror("paper", "speed_side")
     mirrored = obs * np.array(m["obs_sign"][:17])
     mirrored[:, [5, 6]] = obs[:, [6, 5]]
-    np.testing.assert_allclose(side_estimate(mirrored), -est, atol=1e-12)
+    np.testing.assert_allclose(side_estimate(mirrored, motion), -est, atol=1e-12)
     out_m = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
                             for row in mirrored])
     np.testing.assert_allclose(out_m[:, [0, 1, 4]], onnx_out[:, [0, 1, 4]] * [1, -1, -1],
@@ -195,12 +208,12 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
 class _SideController(Controller):
     """The reactive controller (the 17 inputs only) steering on a side of the path: the true
     one (``truth``), the estimate carried from step to step as the node would carry it in
-    v_fx - v_fy, or none (the unsigned e_c)."""
+    v_fx - v_fy (predicting with ``motion``), or none (the unsigned e_c)."""
 
     name = "reactive-side"
 
-    def __init__(self, mode: str) -> None:
-        self.mode, self.config = mode, ReactiveConfig()
+    def __init__(self, mode: str, motion: str = "heading") -> None:
+        self.mode, self.motion, self.config = mode, motion, ReactiveConfig()
         self.right: list[bool] = []
 
     def reset(self) -> None:
@@ -211,14 +224,14 @@ class _SideController(Controller):
         side = {"truth": truth, "none": None}.get(self.mode)
         if self.mode == "estimate":
             obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
-            side = self.carried = float(side_estimate(obs))
+            side = self.carried = float(side_estimate(obs, self.motion))
             if abs(truth) > 0.01:
                 self.right.append(np.sign(side) == np.sign(truth))
         return reactive_action(np.asarray(inp.obs, dtype=float), self.config, side)
 
 
-def _episode(path, mode: str, start=None):
-    ctrl = _SideController(mode)
+def _episode(path, mode: str, start=None, motion: str = "heading"):
+    ctrl = _SideController(mode, motion)
     config = sim_config_for(path, "S1", "mid", 0)
     if start is not None:
         config = replace(config, start=start)
@@ -255,3 +268,64 @@ def test_steering_on_the_estimate_tracks_a_route_as_well_as_the_true_side():
     assert summary["estimate"]["completed"] and not summary["estimate"]["dropped"]
     assert summary["estimate"]["cte_rmse"] <= 1.1 * summary["truth"]["cte_rmse"] + 0.002
     assert np.mean(ctrl.right) > 0.95  # the side, wherever the payload is over 1 cm off
+
+
+def test_the_midpoint_motion_predicts_the_payloads_sideways_speed_through_a_turn():
+    """Real physics, a dense 180-degree turn at 0.8 m steered on the true side: the pair
+    crabs in the turn (the payload does not move along its own yaw), so ``heading``
+    drifts by several cm/s there, while ``midpoint`` (the payload's centre as the midpoint
+    of the robots, each moving along its own heading) follows the true sideways speed."""
+    from app.rl.validate import u_turn
+
+    episode, _ = _episode(P.TrackedPath(u_turn(lead=2.0), "u"), "truth")
+    cte, obs = [], []
+    while True:
+        step = episode.step()
+        cte.append(float(step.result.geo_cte[0]))
+        obs.append(np.ravel(step.result.obs[0])[:17])
+        if step.done:
+            break
+    assert episode.summary()["completed"]
+    true = np.diff(cte)[25:] / CONTROL_DT  # the inputs at step k+1 hold the command of step k
+    o = np.array(obs)[1:][25:]
+    err = {m: sideways_speed(o, m) - true for m in SIDE_MOTIONS}
+    rms = {m: float(np.sqrt(np.mean(e**2))) for m, e in err.items()}
+    drift = {m: float(np.abs(np.convolve(e, np.ones(100) / 100, "valid")).max() * 2.0)
+             for m, e in err.items()}  # the most it is off over any 2 s
+    assert rms["midpoint"] < 0.01 and rms["midpoint"] < 0.25 * rms["heading"], rms
+    assert drift["midpoint"] < 0.03 < drift["heading"], drift
+
+
+def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
+    """``train --side-motion midpoint``: the card says so, the exported network predicts
+    with it, exporting the checkpoint again keeps it, and resuming it as ``heading`` is
+    refused in one line."""
+    import json
+    import subprocess
+    import sys
+
+    from app.rl.train import ROOT
+
+    base = [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "2",
+            "--workers", "1", "--layout", "paper", "--follower-action", "speed_side",
+            "--hidden-dims", "16,16", "--no-progress"]
+    run = subprocess.run([*base, "--side-motion", "midpoint", "--log-dir", str(tmp_path / "r")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert json.loads((tmp_path / "r" / "layout.json").read_text())["side_motion"] == "midpoint"
+    obs = _node_like_inputs(32, seed=5)
+    sess = ort.InferenceSession(str(tmp_path / "r" / "policy.onnx"))
+    out = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
+                          for row in obs])
+    np.testing.assert_allclose((out[:, 2] - out[:, 3]) / SCALE,
+                               side_estimate(obs, "midpoint"), atol=2e-6)
+    again = subprocess.run([sys.executable, "-m", "app.rl.policy_export",
+                            str(tmp_path / "r" / "final.pt"), "--out", str(tmp_path / "a")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert json.loads((tmp_path / "a" / "layout.json").read_text())["side_motion"] == "midpoint"
+    resume = subprocess.run([*base, "--resume", str(tmp_path / "r" / "final.pt"),
+                             "--log-dir", str(tmp_path / "b")],
+                            cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert resume.returncode == 2 and "side_motion" in resume.stderr
+    assert len(resume.stderr.strip().splitlines()) == 1, resume.stderr

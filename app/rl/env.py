@@ -107,6 +107,9 @@ class EnvConfig:
     # last command sent (task.yaw_rates_from_delta; speed and speed_side only, exported with
     # the network like the follower map).
     yaw_rate: str = "absolute"
+    # speed_side only: how the side estimate predicts the payload's sideways motion
+    # (app/side.py SIDE_MOTIONS; exported with the network).
+    side_motion: str = "heading"
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -246,7 +249,7 @@ class WorldBatch:
                                        exact=PREV_ACTION)
         if self.config.follower_action != "speed_side":
             return xp.copy(self.given), xp.copy(self.critic_obs)
-        self.side = side_estimate(self.given)
+        self.side = side_estimate(self.given, self.config.side_motion)
         return (xp.concatenate([self.given, self.side[:, None]], axis=1),
                 xp.copy(self.critic_obs))
 

@@ -118,8 +118,13 @@ class FollowerSideHead(FollowerSpeedHead):
     :func:`app.task.node_action_from_follower_speed` does with ``side``. Traced, not
     scripted, for TorchScript (app/side.py serves numpy and torch alike)."""
 
+    def __init__(self, policy: torch.nn.Module, yaw_rate: str = "absolute",
+                 side_motion: str = "heading") -> None:
+        super().__init__(policy, yaw_rate)
+        self.side_motion = side_motion
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        estimate = side_estimate(obs)
+        estimate = side_estimate(obs, self.side_motion)
         a = self._clipped(self.policy(torch.cat([obs, estimate[:, None]], dim=1)), obs)
         v_fx, v_fy = split(self._half(a, obs), estimate, float(ACTION_LIMITS[2]))
         return torch.stack([a[:, 0], a[:, 1], v_fx, v_fy, a[:, 4]], dim=1)

@@ -16,6 +16,7 @@ from app.rl import train as T
 from app.rl.env import EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
+from app.side import SIDE_MOTIONS
 from app.task import FOLLOWER_ACTIONS, REWARDS, SPEED_CAP_RANGE, YAW_RATES, TaskConfig
 
 
@@ -102,6 +103,10 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
                         "in tight left turns, where the node's formula nears its singularity); "
                         "speed_side: that, and the side of the path remembered in the node's "
                         "unused v_fx - v_fy (app/side.py)")
+    p.add_argument("--side-motion", choices=SIDE_MOTIONS, default=EnvConfig.side_motion,
+                   help="speed_side: how the side estimate predicts the payload's sideways "
+                        "motion (app/side.py): along the payload's heading, or as the "
+                        "midpoint of the two robots, each along its own heading")
     p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
                    help="delta: the policy outputs the change of w_e and w_f from the last "
                         "command (added back inside the exported network; with "
@@ -145,6 +150,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
+                      side_motion=args.side_motion,
                       **path_set),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
@@ -175,6 +181,9 @@ def main(argv: list[str]) -> int:
     if args.yaw_rate == "delta" and args.follower_action not in ("speed", "speed_side"):
         p.error("--yaw-rate delta: with --follower-action speed or speed_side (its head adds "
                 "the previous yaw rates back inside the exported network)")
+    if args.side_motion != EnvConfig.side_motion and args.follower_action != "speed_side":
+        p.error(f"--side-motion {args.side_motion}: with --follower-action speed_side (the "
+                "estimate it predicts is that action's)")
     if args.symmetric:
         try:
             mirror(args.layout, args.follower_action)
