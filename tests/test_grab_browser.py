@@ -70,6 +70,20 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
                 push = runner.snapshot.push
                 return push is not None and push.target[0] > e0[0] + 0.2
 
+            # What the server got of each gesture, for the failure message: whether the drag
+            # reached it at all, was refused (and why), or stopped short.
+            seen: list[str] = []
+            on_drag, tell = app.grabs.on_drag, app.grabs.tell
+
+            def watch_drag(event, body: str) -> None:
+                seen.append(f"{event.phase} {body}")
+                on_drag(event, body)
+
+            def watch_tell(cid: int, text: str) -> None:
+                seen.append(f"told {text!r}")
+                tell(cid, text)
+
+            app.grabs.on_drag, app.grabs.tell = watch_drag, watch_tell
             tries = 4
             for attempt in range(tries):
                 # The browser hit-tests the drawn meshes at mouse-down: on a busy machine
@@ -89,7 +103,12 @@ def test_ctrl_drag_grabs_a_robot_and_a_second_client_sees_the_replay(app):
                     break
                 except AssertionError:
                     if attempt == tries - 1:
-                        raise
+                        push = runner.snapshot.push
+                        raise AssertionError(
+                            f"no grab in {tries} tries at ({x0:.0f}, {y0:.0f}) px; the server "
+                            f"got {seen[-10:] or 'no drag event'}; push "
+                            f"{np.round(push.target, 3).tolist() if push else None}") from None
+                    seen.append(f"try {attempt + 2}")
                     page.mouse.up()
                     page.keyboard.up("Control")
                     wait_for(lambda: runner.snapshot.push is None, what="no grab left")
