@@ -52,6 +52,9 @@ replaying the first shipped ``speed_side`` policy's episodes (S1 at mid height, 
 0.8 m U-turn and two validation routes), the error of the predicted sideways speed has an RMS
 of 0.005-0.008 m/s with ``midpoint`` and 0.012-0.031 with ``heading`` (mean over the U-turn
 -0.0007 against -0.019 m/s); with S2 at full height 0.018-0.029 against 0.025-0.046.
+A policy trained with it (one seed, policies/TRAINING_LOG.md) went wide on the 0.1 m-spaced
+U-turn far less (CTE max 0.086-0.106 m on validation against 0.15-0.22 with ``heading``),
+but held the payload more yawed in turns; ``heading`` stays the default.
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
