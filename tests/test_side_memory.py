@@ -208,12 +208,12 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
 class _SideController(Controller):
     """The reactive controller (the 17 inputs only) steering on a side of the path: the true
     one (``truth``), the estimate carried from step to step as the node would carry it in
-    v_fx - v_fy (predicting with ``motion``), or none (the unsigned e_c)."""
+    v_fx - v_fy, or none (the unsigned e_c)."""
 
     name = "reactive-side"
 
-    def __init__(self, mode: str, motion: str = "heading") -> None:
-        self.mode, self.motion, self.config = mode, motion, ReactiveConfig()
+    def __init__(self, mode: str) -> None:
+        self.mode, self.config = mode, ReactiveConfig()
         self.right: list[bool] = []
 
     def reset(self) -> None:
@@ -224,14 +224,14 @@ class _SideController(Controller):
         side = {"truth": truth, "none": None}.get(self.mode)
         if self.mode == "estimate":
             obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
-            side = self.carried = float(side_estimate(obs, self.motion))
+            side = self.carried = float(side_estimate(obs))
             if abs(truth) > 0.01:
                 self.right.append(np.sign(side) == np.sign(truth))
         return reactive_action(np.asarray(inp.obs, dtype=float), self.config, side)
 
 
-def _episode(path, mode: str, start=None, motion: str = "heading"):
-    ctrl = _SideController(mode, motion)
+def _episode(path, mode: str, start=None):
+    ctrl = _SideController(mode)
     config = sim_config_for(path, "S1", "mid", 0)
     if start is not None:
         config = replace(config, start=start)
