@@ -223,6 +223,28 @@ def test_train_reversal_routes_join_the_training_paths():
     assert len(usual) == 32 and names == usual + [f"reversal_0_{i}" for i in range(4)]
 
 
+def test_train_routes_and_s2_share_set_the_training_worlds():
+    """``--routes N`` draws N routes from the training stream (the first 30 are the default
+    set's); ``--s2-fraction`` is the share of resets with an S2-like payload."""
+    from app.rl.env import EnvConfig, WorldBatch
+    from app.rl.train_cli import _parser, config_from_args
+
+    usual = [n for n, _ in config_from_args(_parser().parse_args([])).env.paths]
+    cfg = config_from_args(_parser().parse_args(
+        ["--routes", "40", "--reversal-routes", "2", "--s2-fraction", "1"])).env
+    names = [n for n, _ in cfg.paths]
+    assert names[:32] == usual and len(names) == 44
+    assert names[32:42] == [f"train_0_{i}" for i in range(30, 40)]
+    assert cfg.s2_fraction == 1.0
+    sizes = []
+    for share in (1.0, 0.0):
+        batch = WorldBatch(EnvConfig(num_envs=8, num_workers=1, s2_fraction=share,
+                                     paths=cfg.paths[:3]), np.arange(8))
+        sizes.append([batch._random_config(i)[1].payload_size for i in range(8)])
+    assert all(s[0] < 1.2 and s[2] > 0.15 for s in sizes[0])  # S2: 1.0 x 0.08 x 0.2
+    assert all(s[0] > 1.5 and s[2] < 0.07 for s in sizes[1])  # S1: 1.75 x 0.14 x 0.06
+
+
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
@@ -230,7 +252,11 @@ def test_train_flag_errors_are_one_line():
                         ("--yaw-rate", "integral"), ("--hidden-dims", "0,64"),
                         ("--hidden-dims", "64,x"), ("--hidden-dims", "8,8,8,8,8"), ("--gamma", "1"),
                         ("--gamma", "nan"), ("--reversal-routes", "-1"),
-                        ("--reversal-routes", "5 --paths straight"), ("--speed-cap", "0.05"),
+                        ("--reversal-routes", "5 --paths straight"), ("--routes", "0"),
+                        ("--routes", "301"), ("--routes", "40 --paths straight"),
+                        ("--routes", "100 --reversal-routes 40"),
+                        ("--s2-fraction", "1.5"), ("--s2-fraction", "nan"),
+                        ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],

@@ -57,7 +57,10 @@ CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics"
 EPISODE_FIELDS = ("return", "length") + CAUSES + tuple(f"term_{t}" for t in TERM_NAMES)
 
 
-def training_paths(seed: int = 0, count: int = 30, reversals: int = 0
+TRAINING_ROUTES = 30  # generated routes in the default training set
+
+
+def training_paths(seed: int = 0, count: int = TRAINING_ROUTES, reversals: int = 0
                    ) -> list[tuple[str, np.ndarray]]:
     """The paper's training path (and its mirror), ``count`` generated routes (turns
     down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py) and

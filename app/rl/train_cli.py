@@ -13,7 +13,7 @@ from app.cli import EXIT_INTERRUPTED, terminate_on_signals
 from app.layouts import LAYOUTS, mirror
 from app.paths import straight
 from app.rl import train as T
-from app.rl.env import EnvConfig, training_paths
+from app.rl.env import TRAINING_ROUTES, EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
 from app.side import SIDE_MOTIONS
@@ -36,10 +36,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
+    p.add_argument("--routes", type=int, default=TRAINING_ROUTES, metavar="N",
+                   help="generated training routes (app/rl/routes.py random_pieces, the "
+                        "training seed stream); with --paths routes")
     p.add_argument("--reversal-routes", type=int, default=0, metavar="N",
                    help="add N generated routes of back-to-back arcs of opposite curvature at "
-                        "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the 30 "
+                        "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the "
                         "training routes; with --paths routes")
+    p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
+                   metavar="SHARE", help="share of training episodes with an S2-like payload "
+                                         "(1.0 x 0.08 x 0.2 m, jittered)")
     _task_flags(p)
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
@@ -130,6 +136,7 @@ def _hidden_dims(text: str) -> tuple[int, ...]:
 # starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
 MAX_REVERSAL_ROUTES = 200  # each is a 14 m path the workers hold and search
+MAX_ROUTES = 300
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
@@ -137,8 +144,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if args.paths == "straight":
         path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
                     "heading_offset": 0.05}
-    elif args.reversal_routes:
-        path_set = {"paths": training_paths(reversals=args.reversal_routes)}
+    elif args.reversal_routes or args.routes != TRAINING_ROUTES:
+        path_set = {"paths": training_paths(count=args.routes, reversals=args.reversal_routes)}
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
@@ -146,7 +153,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       distance_weight=args.distance_weight,
                       balance_weight=args.balance_weight,
                       heading_weight=args.heading_weight, speed_cap=args.speed_cap,
-                      bump_fraction=args.bumps,
+                      bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -165,6 +172,25 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                                   envs_per_worker=max(1, args.num_envs // args.workers)),
         critic_warmup=args.critic_warmup if args.warm_start else 0,
         max_minutes=args.max_minutes, learner_threads=args.learner_threads)
+
+
+def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The flags that choose the training paths and worlds."""
+    if not 0 <= args.reversal_routes <= MAX_REVERSAL_ROUTES:
+        p.error(f"--reversal-routes: must be 0 to {MAX_REVERSAL_ROUTES}")
+    if not 1 <= args.routes <= MAX_ROUTES:
+        p.error(f"--routes: must be 1 to {MAX_ROUTES}")
+    for flag in ("reversal_routes", "routes"):
+        if getattr(args, flag) != (0 if flag == "reversal_routes" else TRAINING_ROUTES) \
+                and args.paths != "routes":
+            p.error(f"--{flag.replace('_', '-')}: sets the generated routes (--paths routes)")
+    paths = 2 + args.routes + args.reversal_routes  # and the paper's path, mirrored
+    if args.paths == "routes" and paths > args.num_envs:
+        p.error(f"--routes: {paths} training paths for {args.num_envs} worlds (world i follows "
+                f"path i mod {paths}, so some paths would never be driven); raise --num-envs")
+    for flag in ("bumps", "s2_fraction"):
+        if not 0.0 <= getattr(args, flag) <= 1.0:  # also refuses nan
+            p.error(f"--{flag.replace('_', '-')}: must be a share in 0..1")
 
 
 def main(argv: list[str]) -> int:
@@ -196,12 +222,7 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
-    if not 0 <= args.reversal_routes <= MAX_REVERSAL_ROUTES:
-        p.error(f"--reversal-routes: must be 0 to {MAX_REVERSAL_ROUTES}")
-    if args.reversal_routes and args.paths != "routes":
-        p.error("--reversal-routes: adds to the generated routes (--paths routes)")
-    if not 0.0 <= args.bumps <= 1.0:  # also refuses nan
-        p.error("--bumps: must be a share in 0..1")
+    _check_training_set(p, args)
     if not 0.9 <= args.gamma < 1.0:  # also refuses nan
         p.error("--gamma: must be in [0.9, 1)")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
