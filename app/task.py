@@ -41,7 +41,8 @@ from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
            "node_action_from_follower_speed", "FOLLOWER_ACTIONS",
-           "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE"]
+           "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE",
+           "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE"]
 
 OBS_DIM = 17
 EXTRA_DIM = 9
@@ -78,6 +79,8 @@ HEADING_SCALE = 0.05
 # A paper-layout run capped at 0.35 tracked worse, not better (policies/TRAINING_LOG.md).
 SPEED_CAP = float(ACTION_LIMITS[0])
 SPEED_CAP_RANGE = (0.1, SPEED_CAP)
+FAILURE_PENALTY = 10.0  # the precise reward's cost of a failed step (drop, off path, distance)
+FAILURE_PENALTY_RANGE = (0.0, 100.0)
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
@@ -186,6 +189,7 @@ class TaskConfig:
     balance_weight: float = 0.0  # precise only: share that keeps the payload's yaw balanced
     heading_weight: float = 0.0  # precise only: share that pays for the heading alone
     speed_cap: float = SPEED_CAP  # precise only: m/s along the path beyond which it pays no more
+    failure_penalty: float = FAILURE_PENALTY  # precise only: the cost of the failing step
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -203,6 +207,12 @@ class TaskConfig:
         if cap != SPEED_CAP and self.reward != "precise":
             raise ValueError("speed_cap: the paper's reward is kept exactly; use it with the "
                              "precise reward")
+        fp, (low, high) = self.failure_penalty, FAILURE_PENALTY_RANGE
+        if not (isinstance(fp, (int, float)) and low <= fp <= high):
+            raise ValueError(f"failure_penalty: must be {low:g} to {high:g}, got {fp!r}")
+        if fp != FAILURE_PENALTY and self.reward != "precise":
+            raise ValueError("failure_penalty: the paper's reward is kept exactly; use it "
+                             "with the precise reward")
 
     @classmethod
     def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
@@ -274,8 +284,8 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
                  prev_action, d_r, dropped, off_path, imbalance=0.0,
                  distance_weight: float = 0.0, balance_weight: float = 0.0,
-                 heading_weight: float = 0.0, speed_cap: float = SPEED_CAP
-                 ) -> dict[str, np.ndarray]:
+                 heading_weight: float = 0.0, speed_cap: float = SPEED_CAP,
+                 failure_penalty: float = FAILURE_PENALTY) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -289,8 +299,9 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     T_c = 0.5 exp(-|e_c| / 0.02) + 0.3 exp(-|e_c| / 0.1) + 0.2 exp(-|e_c| / 0.3) and
     T_h = 0.5 exp(-|e_h| / 0.05) + 0.5 exp(-|e_h| / 0.3), on the geometric errors (the true
     distance to the polyline, so 0.1 m-spaced paths are not penalised for the paper metric's
-    floor), minus 10 on any failure, not clipped. (A single exp(-|e_c| / 0.02) left no
-    signal beyond 10 cm, and PPO did not learn to come back to the path.)
+    floor), minus ``failure_penalty`` (FAILURE_PENALTY) on any failure, not clipped. (A
+    single exp(-|e_c| / 0.02) left no signal beyond 10 cm, and PPO did not learn to come
+    back to the path.)
 
     Each weight w (precise only) scales the positive part by 1 - w + w T for its term T,
     logged for both rewards: ``distance_weight``, ``formation`` T_d = exp(-|d_r -
@@ -322,7 +333,7 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
                     * _shares((distance_weight, formation), (balance_weight, balance),
                               (heading_weight, heading)))
         failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
-        penalty = 10.0 * failed
+        penalty = failure_penalty * failed
         before_clip = positive - penalty
         total = before_clip
     return {"track": track, "speed": v_forward if kind == "paper" else v_along,
@@ -419,7 +430,8 @@ class PathTask:
                              distance_weight=self.config.distance_weight,
                              balance_weight=self.config.balance_weight,
                              heading_weight=self.config.heading_weight,
-                             speed_cap=self.config.speed_cap)
+                             speed_cap=self.config.speed_cap,
+                             failure_penalty=self.config.failure_penalty)
         if action is not None:
             self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

@@ -236,6 +236,11 @@ def test_train_routes_and_s2_share_set_the_training_worlds():
     assert names[:32] == usual and len(names) == 44
     assert names[32:42] == [f"train_0_{i}" for i in range(30, 40)]
     assert cfg.s2_fraction == 1.0
+    penalised = config_from_args(_parser().parse_args(["--failure-penalty", "40"])).env
+    assert penalised.failure_penalty == 40.0
+    batch = WorldBatch(EnvConfig(num_envs=2, num_workers=1, failure_penalty=40.0,
+                                 paths=cfg.paths[:1]), np.arange(2))
+    assert batch.task.config.failure_penalty == 40.0
     sizes = []
     for share in (1.0, 0.0):
         batch = WorldBatch(EnvConfig(num_envs=8, num_workers=1, s2_fraction=share,
@@ -256,6 +261,7 @@ def test_train_flag_errors_are_one_line():
                         ("--routes", "301"), ("--routes", "40 --paths straight"),
                         ("--routes", "100 --reversal-routes 40"),
                         ("--s2-fraction", "1.5"), ("--s2-fraction", "nan"),
+                        ("--failure-penalty", "-1"), ("--failure-penalty", "30 --reward paper"),
                         ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways")):

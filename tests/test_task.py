@@ -14,6 +14,7 @@ from app.episode import Episode, sim_config_for
 from app.sim.world import World
 from app.task import (
     ACT_DIM,
+    FAILURE_PENALTY,
     FORMATION_DISTANCE,
     OBS_DIM,
     OBS_NAMES,
@@ -55,12 +56,12 @@ def test_observation_shape_and_order():
     assert obs[15:17] == pytest.approx([c * dx + s * dy, -s * dx + c * dy])  # fol in ego
 
 
-def _terms(kind, e_c, e_h, v, a, prev, d_r, dropped=False, off=False, distance_weight=0.0):
+def _terms(kind, e_c, e_h, v, a, prev, d_r, dropped=False, off=False, **weights):
     return reward_terms(kind, e_c=np.array([e_c]), e_h=np.array([e_h]),
                         geo_cte=np.array([e_c]), geo_he=np.array([e_h]),
                         v_forward=np.array([v]), v_along=np.array([v]), action=a,
                         prev_action=prev, d_r=np.array([d_r]), dropped=np.array([dropped]),
-                        off_path=np.array([off]), distance_weight=distance_weight)
+                        off_path=np.array([off]), **weights)
 
 
 def test_paper_reward_matches_hand_computed_value():
@@ -85,8 +86,18 @@ def test_precise_reward_is_steep_at_the_centimetre_scale_and_keeps_penalties():
     assert total("paper", 0.02) / total("paper", 0.0) > 0.85
     assert total("precise", 0.02) / total("precise", 0.0) < 0.72
     assert total("precise", 0.01) > total("precise", 0.02) > total("precise", 0.05)
-    # Failures cost, unclipped.
-    assert _terms("precise", 0.0, 0.0, 0.4, a, a, 0.6, dropped=True)["total"][0] < -5
+    # Failures cost, unclipped, FAILURE_PENALTY unless told otherwise.
+    failed = _terms("precise", 0.0, 0.0, 0.4, a, a, 0.6, dropped=True)
+    assert failed["total"][0] == pytest.approx(failed["positive"][0] - FAILURE_PENALTY)
+    costly = _terms("precise", 0.0, 0.0, 0.4, a, a, 0.49, failure_penalty=40.0)
+    assert costly["total"][0] == pytest.approx(costly["positive"][0] - 40.0)
+    ok = _terms("precise", 0.0, 0.0, 0.4, a, a, 0.6, failure_penalty=40.0)
+    assert ok["total"][0] == pytest.approx(ok["positive"][0]) and ok["total"][0] > 0
+    for bad in (-1.0, 101.0, float("nan")):
+        with pytest.raises(ValueError, match="failure_penalty"):
+            TaskConfig(reward="precise", failure_penalty=bad)
+    with pytest.raises(ValueError, match="failure_penalty"):
+        TaskConfig(reward="paper", failure_penalty=20.0)
 
 
 def test_distance_weight_holds_the_formation_in_the_precise_reward_only():

@@ -38,6 +38,7 @@ from app.sim.lowlevel import FirmwareBatch
 from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
+    FAILURE_PENALTY,
     PREV_ACTION,
     SPEED_CAP,
     PathTask,
@@ -81,6 +82,7 @@ class EnvConfig:
     balance_weight: float = 0.0  # precise: the yaw balance term's share (task.reward_terms)
     heading_weight: float = 0.0  # precise: the steep heading term's share (task.reward_terms)
     speed_cap: float = SPEED_CAP  # precise: m/s along the path it pays for (task.reward_terms)
+    failure_penalty: float = FAILURE_PENALTY  # precise: the failing step's cost
     obs_noise: float = 0.005  # sigma (m, rad, m/s): the paper's 0.05 swamps cm tracking
     action_noise: float = 0.02
     payload_friction: tuple[float, float] = (0.4, 0.7)
@@ -134,7 +136,8 @@ class WorldBatch:
                               distance_weight=config.distance_weight,
                               balance_weight=config.balance_weight,
                               heading_weight=config.heading_weight,
-                              speed_cap=config.speed_cap)
+                              speed_cap=config.speed_cap,
+                              failure_penalty=config.failure_penalty)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # The worlds share one firmware batch: their robots' firmware is one numpy

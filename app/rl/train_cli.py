@@ -17,7 +17,14 @@ from app.rl.env import TRAINING_ROUTES, EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
 from app.side import SIDE_MOTIONS
-from app.task import FOLLOWER_ACTIONS, REWARDS, SPEED_CAP_RANGE, YAW_RATES, TaskConfig
+from app.task import (
+    FAILURE_PENALTY_RANGE,
+    FOLLOWER_ACTIONS,
+    REWARDS,
+    SPEED_CAP_RANGE,
+    YAW_RATES,
+    TaskConfig,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -99,6 +106,11 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
                    help="precise reward: it pays for speed along the path up to this "
                         f"({SPEED_CAP_RANGE[0]}-{SPEED_CAP_RANGE[1]} m/s; default the ego's "
                         "limit), so the policy learns to carry the payload at about it")
+    p.add_argument("--failure-penalty", type=float, default=EnvConfig.failure_penalty,
+                   metavar="COST", help="precise reward: the cost of the step that fails (a "
+                   "drop, off the path, the robots' distance; "
+                   f"{FAILURE_PENALTY_RANGE[0]:g}-{FAILURE_PENALTY_RANGE[1]:g}, default "
+                   f"{EnvConfig.failure_penalty:g})")
     p.add_argument("--bumps", type=float, default=EnvConfig.bump_fraction, metavar="SHARE",
                    help="this share (0..1) of training episodes gets one or two bumps across "
                         "the path ahead (1-3 cm high, 1.2-2 m long, skewed up to 0.15 rad)")
@@ -153,6 +165,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       distance_weight=args.distance_weight,
                       balance_weight=args.balance_weight,
                       heading_weight=args.heading_weight, speed_cap=args.speed_cap,
+                      failure_penalty=args.failure_penalty,
                       bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
@@ -218,7 +231,7 @@ def main(argv: list[str]) -> int:
     try:  # the task's own check of the weights and the reward they go with
         TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
                    balance_weight=args.balance_weight, heading_weight=args.heading_weight,
-                   speed_cap=args.speed_cap)
+                   speed_cap=args.speed_cap, failure_penalty=args.failure_penalty)
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
