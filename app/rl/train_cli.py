@@ -43,16 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", choices=("routes", "straight"), default="routes",
                    help="training paths: generated routes (default), or a straight line (the "
                         "sanity task: PPO must solve it in minutes)")
-    p.add_argument("--routes", type=int, default=TRAINING_ROUTES, metavar="N",
-                   help="generated training routes (app/rl/routes.py random_pieces, the "
-                        "training seed stream); with --paths routes")
-    p.add_argument("--reversal-routes", type=int, default=0, metavar="N",
-                   help="add N generated routes of back-to-back arcs of opposite curvature at "
-                        "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the "
-                        "training routes; with --paths routes")
-    p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
-                   metavar="SHARE", help="share of training episodes with an S2-like payload "
-                                         "(1.0 x 0.08 x 0.2 m, jittered)")
+    _training_set_flags(p)
     _task_flags(p)
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
@@ -88,6 +79,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (checkpoint and export as at the end)")
     return p
+
+
+def _training_set_flags(p: argparse.ArgumentParser) -> None:
+    """The flags that choose the training paths and payloads."""
+    p.add_argument("--routes", type=int, default=TRAINING_ROUTES, metavar="N",
+                   help="generated training routes (app/rl/routes.py random_pieces, the "
+                        "training seed stream); with --paths routes")
+    p.add_argument("--reversal-routes", type=int, default=0, metavar="N",
+                   help="add N generated routes of back-to-back arcs of opposite curvature at "
+                        "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the "
+                        "training routes; with --paths routes")
+    p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
+                   metavar="SHARE", help="share of training episodes with an S2-like payload "
+                                         "(1.0 x 0.08 x 0.2 m, jittered)")
 
 
 def _task_flags(p: argparse.ArgumentParser) -> None:
@@ -198,7 +203,7 @@ def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) ->
                 and args.paths != "routes":
             p.error(f"--{flag.replace('_', '-')}: sets the generated routes (--paths routes)")
     paths = 2 + args.routes + args.reversal_routes  # and the paper's path, mirrored
-    if args.paths == "routes" and paths > args.num_envs:
+    if args.routes != TRAINING_ROUTES and paths > args.num_envs:
         p.error(f"--routes: {paths} training paths for {args.num_envs} worlds (world i follows "
                 f"path i mod {paths}, so some paths would never be driven); raise --num-envs")
     for flag in ("bumps", "s2_fraction"):
