@@ -250,6 +250,28 @@ def test_train_routes_and_s2_share_set_the_training_worlds():
     assert all(s[0] > 1.5 and s[2] < 0.07 for s in sizes[1])  # S1: 1.75 x 0.14 x 0.06
 
 
+def test_train_edge_heights_stand_the_robots_at_the_papers_two_heights():
+    """``--edge-heights SHARE``: that share of resets at exactly 0.27 or 0.14 m; without it
+    the draws are the uniform ones they always were (no extra draw)."""
+    from app.paths import straight
+    from app.rl.env import EnvConfig, WorldBatch
+    from app.rl.train_cli import _parser, config_from_args
+
+    assert config_from_args(_parser().parse_args(
+        ["--edge-heights", "0.5"])).env.edge_height_fraction == 0.5
+    paths = [("s", straight(5.0, 0.005))]
+
+    def heights(share: float) -> list[float]:
+        batch = WorldBatch(EnvConfig(num_envs=4, num_workers=1, edge_height_fraction=share,
+                                     paths=paths), np.arange(4))
+        return [batch._random_config(i % 4)[1].height for i in range(40)]
+    edges = heights(1.0)
+    assert set(edges) == {0.14, 0.27}
+    uniform = heights(0.0)
+    assert all(0.14 <= h <= 0.27 for h in uniform) and len(set(uniform)) == 40
+    assert uniform == heights(0.0)  # the same seed, the same draws
+
+
 def test_train_flag_errors_are_one_line():
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
@@ -261,7 +283,8 @@ def test_train_flag_errors_are_one_line():
                         ("--routes", "301"), ("--routes", "40 --paths straight"),
                         ("--routes", "100 --reversal-routes 40"),
                         ("--s2-fraction", "1.5"), ("--s2-fraction", "nan"),
-                        ("--failure-penalty", "-1"), ("--failure-penalty", "30 --reward paper"),
+                        ("--failure-penalty", "-1"), ("--edge-heights", "2"),
+                        ("--failure-penalty", "30 --reward paper"),
                         ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways")):

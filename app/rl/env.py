@@ -90,6 +90,12 @@ class EnvConfig:
     s2_fraction: float = 1 / 3  # episodes with an S2-like payload
     size_jitter: float = 0.1  # relative
     leg_height: tuple[float, float] = D.LEG_RANGE
+    # This share of resets stands the robots at exactly one end of leg_height (the paper's
+    # max and mid, which eval, validation and the app's presets use), not uniformly inside
+    # it. Why: near full extension the pair behaves differently (policies/TRAINING_LOG.md:
+    # robots that hold 0.535 m apart at 0.265 m close to under 0.5 m at 0.269 m), and a
+    # uniform draw puts 3% of the episodes there.
+    edge_height_fraction: float = 0.0
     lateral_offset: float = 0.15  # m, start offset across the path
     heading_offset: float = 0.15  # rad
     robot_offset: float = 0.04  # m, each robot's own start offset
@@ -185,7 +191,7 @@ class WorldBatch:
         return s0, SimConfig(
             payload="S1", payload_size=size, payload_mass=float(rng.uniform(*c.payload_mass)),
             payload_friction=float(rng.uniform(*c.payload_friction)),
-            height=float(rng.uniform(*c.leg_height)),
+            height=self._random_height(),
             follower_height=None, start=(float(x), float(y),
                                          float(yaw + rng.uniform(-c.heading_offset,
                                                                  c.heading_offset))),
@@ -193,6 +199,15 @@ class WorldBatch:
             follower_offset=(float(rng.uniform(-ro, 0.0)), float(rng.uniform(-ro, ro))),
             actuator_delay=float(rng.choice([0.0, 0.005, 0.01, 0.015, 0.02])),
             seed=int(rng.integers(1 << 31)))
+
+    def _random_height(self) -> float:
+        """A leg height: uniform in ``leg_height``, or in ``edge_height_fraction`` of the
+        resets one of its ends (no extra draw without them: the other draws stay as they
+        were)."""
+        c, rng = self.config, self.rng
+        if c.edge_height_fraction > 0.0 and rng.random() < c.edge_height_fraction:
+            return float(c.leg_height[int(rng.integers(2))])
+        return float(rng.uniform(*c.leg_height))
 
     def _random_bumps(self, i: int, s0: float) -> None:
         """With probability ``bump_fraction``, one or two bumps across env ``i``'s path

@@ -93,6 +93,10 @@ def _training_set_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
                    metavar="SHARE", help="share of training episodes with an S2-like payload "
                                          "(1.0 x 0.08 x 0.2 m, jittered)")
+    p.add_argument("--edge-heights", type=float, default=EnvConfig.edge_height_fraction,
+                   metavar="SHARE", help="share of training episodes at exactly the max or "
+                   "mid leg height (0.27 or 0.14 m, as eval and the app's presets), not "
+                   "uniformly between them")
 
 
 def _task_flags(p: argparse.ArgumentParser) -> None:
@@ -172,6 +176,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       heading_weight=args.heading_weight, speed_cap=args.speed_cap,
                       failure_penalty=args.failure_penalty,
                       bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
+                      edge_height_fraction=args.edge_heights,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -206,7 +211,7 @@ def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) ->
     if args.routes != TRAINING_ROUTES and paths > args.num_envs:
         p.error(f"--routes: {paths} training paths for {args.num_envs} worlds (world i follows "
                 f"path i mod {paths}, so some paths would never be driven); raise --num-envs")
-    for flag in ("bumps", "s2_fraction"):
+    for flag in ("bumps", "s2_fraction", "edge_heights"):
         if not 0.0 <= getattr(args, flag) <= 1.0:  # also refuses nan
             p.error(f"--{flag.replace('_', '-')}: must be a share in 0..1")
 
