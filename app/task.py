@@ -179,6 +179,15 @@ def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,
     return x + noise
 
 
+# The precise reward's settings: (name, range, default, unit); the paper's takes the defaults.
+PRECISE_SETTINGS = (
+    *((name, (0.0, 1.0), 0.0, "") for name in ("distance_weight", "balance_weight",
+                                                "heading_weight")),
+    ("speed_cap", SPEED_CAP_RANGE, SPEED_CAP, " m/s"),
+    ("failure_penalty", FAILURE_PENALTY_RANGE, FAILURE_PENALTY, ""),
+)
+
+
 @dataclass
 class TaskConfig:
     obs_noise: float = 0.0  # sigma of Gaussian noise on observations (paper: 0.05)
@@ -194,25 +203,13 @@ class TaskConfig:
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {', '.join(REWARDS)}, got {self.reward!r}")
-        for name in ("distance_weight", "balance_weight", "heading_weight"):
-            w = getattr(self, name)
-            if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
-                raise ValueError(f"{name}: must be in 0..1, got {w!r}")
-            if w and self.reward != "precise":
-                raise ValueError(f"{name}: the paper's reward is kept exactly; "
-                                 "use it with the precise reward")
-        cap, (low, high) = self.speed_cap, SPEED_CAP_RANGE
-        if not (isinstance(cap, (int, float)) and low <= cap <= high):
-            raise ValueError(f"speed_cap: must be {low} to {high} m/s, got {cap!r}")
-        if cap != SPEED_CAP and self.reward != "precise":
-            raise ValueError("speed_cap: the paper's reward is kept exactly; use it with the "
-                             "precise reward")
-        fp, (low, high) = self.failure_penalty, FAILURE_PENALTY_RANGE
-        if not (isinstance(fp, (int, float)) and low <= fp <= high):
-            raise ValueError(f"failure_penalty: must be {low:g} to {high:g}, got {fp!r}")
-        if fp != FAILURE_PENALTY and self.reward != "precise":
-            raise ValueError("failure_penalty: the paper's reward is kept exactly; use it "
-                             "with the precise reward")
+        for name, (low, high), default, unit in PRECISE_SETTINGS:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and low <= value <= high):
+                raise ValueError(f"{name}: must be {low:g} to {high:g}{unit}, got {value!r}")
+            if value != default and self.reward != "precise":
+                raise ValueError(f"{name}: the paper's reward is kept exactly; use it with "
+                                 "the precise reward")
 
     @classmethod
     def for_evaluation(cls, path: TrackedPath) -> TaskConfig:
