@@ -282,6 +282,7 @@ def test_train_flag_errors_are_one_line():
                         ("--reversal-routes", "5 --paths straight"), ("--routes", "0"),
                         ("--routes", "301"), ("--routes", "40 --paths straight"),
                         ("--routes", "100 --reversal-routes 40"),
+                        ("--reversal-routes", "120"),
                         ("--s2-fraction", "1.5"), ("--s2-fraction", "nan"),
                         ("--failure-penalty", "-1"), ("--edge-heights", "2"),
                         ("--failure-penalty", "30 --reward paper"),

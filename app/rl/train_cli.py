@@ -165,7 +165,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if args.paths == "straight":
         path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
                     "heading_offset": 0.05}
-    elif args.reversal_routes or args.routes != TRAINING_ROUTES:
+    else:
         path_set = {"paths": training_paths(count=args.routes, reversals=args.reversal_routes)}
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
@@ -203,14 +203,15 @@ def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) ->
         p.error(f"--reversal-routes: must be 0 to {MAX_REVERSAL_ROUTES}")
     if not 1 <= args.routes <= MAX_ROUTES:
         p.error(f"--routes: must be 1 to {MAX_ROUTES}")
-    for flag in ("reversal_routes", "routes"):
-        if getattr(args, flag) != (0 if flag == "reversal_routes" else TRAINING_ROUTES) \
-                and args.paths != "routes":
-            p.error(f"--{flag.replace('_', '-')}: sets the generated routes (--paths routes)")
+    chosen = [flag for flag, value, usual in (("--routes", args.routes, TRAINING_ROUTES),
+                                              ("--reversal-routes", args.reversal_routes, 0))
+              if value != usual]
+    if chosen and args.paths != "routes":
+        p.error(f"{chosen[0]}: sets the generated routes (--paths routes)")
     paths = 2 + args.routes + args.reversal_routes  # and the paper's path, mirrored
-    if args.routes != TRAINING_ROUTES and paths > args.num_envs:
-        p.error(f"--routes: {paths} training paths for {args.num_envs} worlds (world i follows "
-                f"path i mod {paths}, so some paths would never be driven); raise --num-envs")
+    if chosen and paths > args.num_envs:  # (the usual set keeps small test runs possible)
+        p.error(f"{chosen[0]}: {paths} training paths for {args.num_envs} worlds (world i "
+                f"follows path i mod {paths}, so some would never be driven); raise --num-envs")
     for flag in ("bumps", "s2_fraction", "edge_heights"):
         if not 0.0 <= getattr(args, flag) <= 1.0:  # also refuses nan
             p.error(f"--{flag.replace('_', '-')}: must be a share in 0..1")
