@@ -174,8 +174,8 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "2", "--num-envs", "8",
          "--workers", "2", "--learner-threads", "2", "--log-dir", str(tmp_path),
-         "--hidden-dims", "64,32", "--gamma", "0.995", "--no-progress"], cwd=ROOT,
-        capture_output=True, text=True, timeout=300)
+         "--hidden-dims", "64,32", "--gamma", "0.995", "--std-final", "0.5", "--no-progress"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["learner_threads"] == 2 and config["ppo"]["hidden_dims"] == [64, 32]
@@ -195,16 +195,27 @@ def test_two_iteration_training_run_exports_logs_and_resumes(tmp_path):
         assert key in row, key
     assert len(row["action_std"]) == 5
     assert list(tmp_path.glob("events.out.tfevents.*"))  # TensorBoard
-    # Resume: a new run continues from the checkpoint's iteration and weights.
-    resumed = tmp_path / "resumed"
-    proc = subprocess.run(
-        [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
-         "--workers", "1", "--log-dir", str(resumed), "--resume", str(tmp_path / "final.pt"),
-         "--hidden-dims", "64,32", "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-        timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    first = json.loads((resumed / "curve.jsonl").read_text().splitlines()[0])
-    assert first["iteration"] == 2  # the 2-iteration run ended with iteration 1
+    # Resume: a new run continues from the checkpoint's iteration, weights and std
+    # schedule (half-way after these 2 of 2 iterations), not from the schedule's start;
+    # a checkpoint saved before they recorded the schedule gives the same from its std.
+    old = torch.load(str(tmp_path / "final.pt"), weights_only=False)
+    assert old.pop("std_progress") == 0.5
+    torch.save(old, tmp_path / "old.pt")
+    for name in ("final.pt", "old.pt"):
+        resumed = tmp_path / f"resumed-{name}"
+        proc = subprocess.run(
+            [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "4",
+             "--workers", "1", "--log-dir", str(resumed), "--resume", str(tmp_path / name),
+             "--hidden-dims", "64,32", "--std-final", "0.5", "--no-progress"], cwd=ROOT,
+            capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        first = json.loads((resumed / "curve.jsonl").read_text().splitlines()[0])
+        assert first["iteration"] == 2  # the 2-iteration run ended with iteration 1
+        # The std the samples were drawn with: 0.1 * 0.75 at half-way. An old checkpoint
+        # holds the std after the update, which moves a scheduled std a little.
+        tol = 1e-6 if name == "final.pt" else 0.01
+        assert first["action_std"] == pytest.approx(row["action_std"], abs=tol), name
+        assert first["action_std"][0] == pytest.approx(0.075, abs=tol)
     # Another network cannot continue it: refused in one line before any training.
     proc = subprocess.run(
         [sys.executable, "-m", "app", "train", "--iterations", "1", "--resume",

@@ -193,8 +193,11 @@ def build_algorithm(venv: RslVecEnv, config: TrainConfig) -> PPO:
                                        venv.device)
 
 
-def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig) -> None:
-    torch.save({**alg.save(), "iter": it, "config": config_dict(config)}, file)
+def save_checkpoint(alg: PPO, it: int, file: Path, config: TrainConfig,
+                    std_progress: float = 0.0) -> None:
+    """``std_progress``: how far the std schedule had got (0..1), for a resume to go on."""
+    torch.save({**alg.save(), "iter": it, "config": config_dict(config),
+                "std_progress": std_progress}, file)
 
 
 def rollout(alg: PPO, venv: RslVecEnv, obs: TensorDict, steps: int
@@ -241,15 +244,29 @@ class RunLog:
         self.writer.close()
 
 
-def _start(alg: PPO, config: TrainConfig, log_dir: Path, resume: Path | None) -> int:
-    """Load a checkpoint (its next iteration is returned) or warm-start, or neither."""
+def _start(alg: PPO, config: TrainConfig, log_dir: Path, resume: Path | None
+           ) -> tuple[int, float]:
+    """Load a checkpoint or warm-start, or neither. Gives the next iteration and how far
+    the std schedule had got: a resumed run goes on from there, it does not restart it."""
     if resume is not None:
         loaded = torch.load(str(resume), weights_only=False, map_location="cpu")
         alg.load(loaded, None, True)
-        return int(loaded["iter"]) + 1
+        if "std_progress" in loaded:
+            return int(loaded["iter"]) + 1, float(loaded["std_progress"])
+        return int(loaded["iter"]) + 1, progress_of_std(config.ppo, alg)
     if config.warm_start:
         _warm_start(alg, config, log_dir)
-    return 0
+    return 0, 0.0
+
+
+def progress_of_std(ppo: PPOConfig, alg: PPO) -> float:
+    """The schedule progress (0..1) that gives the actor's current std: read from a
+    checkpoint saved before checkpoints recorded it."""
+    if ppo.std_final is None or ppo.std_final >= 1.0:
+        return 0.0
+    std = alg.actor.distribution.std_param.detach().reshape(-1, len(ppo.init_std))[0]
+    frac = float((std / torch.as_tensor(ppo.init_std)).mean())
+    return min(max((1.0 - frac) / (1.0 - ppo.std_final), 0.0), 1.0)
 
 
 def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
@@ -287,11 +304,11 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     try:
         venv = RslVecEnv(env, config.env.time_limit)
         alg = build_algorithm(venv, config)
-        start_it = _start(alg, config, log_dir, resume)
+        start_it, done = _start(alg, config, log_dir, resume)
         log = RunLog(log_dir, config.iterations, progress)
         try:
-            last_it, stopped = _iterate(alg, venv, config, log, log_dir, start_it, start,
-                                        resume)
+            last_it, stopped, done = _iterate(alg, venv, config, log, log_dir, start_it,
+                                              start, resume, done)
         finally:
             log.close()
     finally:
@@ -299,7 +316,7 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     final = None
     if last_it >= start_it:  # an interrupted run keeps what it learned
         final = log_dir / "final.pt"
-        save_checkpoint(alg, last_it, final, config)
+        save_checkpoint(alg, last_it, final, config, done)
         export(alg, log_dir, config.env.layout, config.env.follower_action,
                config.env.yaw_rate, config.env.side_motion)
     steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
@@ -313,29 +330,35 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
 
 
 def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_dir: Path,
-             start_it: int, start: float, resume: Path | None) -> tuple[int, str]:
-    """The PPO iterations; returns the last finished one and why the loop ended
-    (``iterations``, ``max_minutes`` or ``interrupted: ...``)."""
+             start_it: int, start: float, resume: Path | None, done: float
+             ) -> tuple[int, str, float]:
+    """The PPO iterations; returns the last finished one, why the loop ended
+    (``iterations``, ``max_minutes`` or ``interrupted: ...``) and the std schedule's
+    progress. ``done``: the progress it starts from (a resumed run's), the rest of the
+    schedule spread over this run's iterations and minutes."""
     steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
-    obs, last_it = venv.get_observations(), start_it - 1
+    obs, last_it, start_done = venv.get_observations(), start_it - 1, done
     warmup = config.critic_warmup if resume is None and config.warm_start else 0
     try:
         for it in range(start_it, start_it + config.iterations):
             frozen = it - start_it < warmup  # the critic learns the warm start's values first
             if config.ppo.std_final is not None:
-                set_action_std(alg, config.ppo.std_at(run_progress(config, it - start_it,
-                                                                   time.time() - start)))
+                done = start_done + (1.0 - start_done) * run_progress(
+                    config, it - start_it, time.time() - start)
+                set_action_std(alg, config.ppo.std_at(done))
             for p in alg.actor.parameters():
                 p.requires_grad_(not frozen)
             t0 = time.time()
             obs, ended = rollout(alg, venv, obs, config.ppo.num_steps_per_env)
             t1 = time.time()
+            # The std that collected these samples (a scheduled std is reset every
+            # iteration, but the update still moves it a little).
+            std = alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)
             torch.set_num_threads(config.learner_threads)
             losses = alg.update()
             torch.set_num_threads(1)
             if frozen:
                 alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
-            std = alg.get_policy().output_std.detach().reshape(-1, 5).mean(0)
             log.add({"iteration": it, "env_steps": (it + 1) * steps_per_it,
                      "wall_s": time.time() - start, "collect_s": t1 - t0,
                      "learn_s": time.time() - t1, "learning_rate": float(alg.learning_rate),
@@ -343,17 +366,17 @@ def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_di
                      **{f"loss_{k}": float(v) for k, v in losses.items()},
                      **episode_summary(ended)})
             if (it + 1) % config.ppo.save_interval == 0:
-                save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config)
+                save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config, done)
                 export(alg, log_dir / f"export_{it}", config.env.layout,
                        config.env.follower_action, config.env.yaw_rate,
                        config.env.side_motion)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
-                return last_it, "max_minutes"
+                return last_it, "max_minutes", done
     except KeyboardInterrupt as exc:
         # An update cut short leaves valid weights; the iteration's log line is missing.
-        return last_it, f"interrupted: {exc or 'Ctrl+C'}"
-    return last_it, "iterations"
+        return last_it, f"interrupted: {exc or 'Ctrl+C'}", done
+    return last_it, "iterations", done
 
 
 def run_progress(config: TrainConfig, done_iterations: int, wall_s: float) -> float:

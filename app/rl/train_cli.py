@@ -30,7 +30,8 @@ from app.task import (
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m app train", description=T.__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--iterations", type=int, default=TrainConfig.iterations)
+    p.add_argument("--iterations", type=int, default=TrainConfig.iterations,
+                   help="PPO iterations of this run (with --resume: that many more)")
     p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs)
     p.add_argument("--workers", type=int, default=EnvConfig.num_workers,
                    help="worker processes stepping the worlds (C MuJoCo; --backend warp "
@@ -48,7 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--obs-noise", type=float, default=EnvConfig.obs_noise)
     p.add_argument("--action-noise", type=float, default=EnvConfig.action_noise)
     p.add_argument("--log-dir", default=None, help="default runs/<timestamp>")
-    p.add_argument("--resume", help="checkpoint (.pt) to continue from")
+    p.add_argument("--resume", help="checkpoint (.pt) to continue from: its weights, "
+                   "optimiser, iteration and std schedule; --iterations and --max-minutes "
+                   "are then what is left of the run")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--warm-start", action="store_true",
                    help="behaviour-clone the reactive teacher before PPO (app/rl/imitation.py)")
