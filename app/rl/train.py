@@ -304,11 +304,11 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     try:
         venv = RslVecEnv(env, config.env.time_limit)
         alg = build_algorithm(venv, config)
-        start_it, done = _start(alg, config, log_dir, resume)
+        start_it, std_progress = _start(alg, config, log_dir, resume)
         log = RunLog(log_dir, config.iterations, progress)
         try:
-            last_it, stopped, done = _iterate(alg, venv, config, log, log_dir, start_it,
-                                              start, resume, done)
+            last_it, stopped, std_progress = _iterate(alg, venv, config, log, log_dir,
+                                                      start_it, start, resume, std_progress)
         finally:
             log.close()
     finally:
@@ -316,7 +316,7 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
     final = None
     if last_it >= start_it:  # an interrupted run keeps what it learned
         final = log_dir / "final.pt"
-        save_checkpoint(alg, last_it, final, config, done)
+        save_checkpoint(alg, last_it, final, config, std_progress)
         export(alg, log_dir, config.env.layout, config.env.follower_action,
                config.env.yaw_rate, config.env.side_motion)
     steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
@@ -330,22 +330,22 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
 
 
 def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_dir: Path,
-             start_it: int, start: float, resume: Path | None, done: float
+             start_it: int, start: float, resume: Path | None, std_progress: float
              ) -> tuple[int, str, float]:
     """The PPO iterations; returns the last finished one, why the loop ended
     (``iterations``, ``max_minutes`` or ``interrupted: ...``) and the std schedule's
-    progress. ``done``: the progress it starts from (a resumed run's), the rest of the
-    schedule spread over this run's iterations and minutes."""
+    progress. ``std_progress``: the progress it starts from (a resumed run's), the rest
+    of the schedule spread over this run's iterations and minutes."""
     steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
-    obs, last_it, start_done = venv.get_observations(), start_it - 1, done
+    obs, last_it, progress = venv.get_observations(), start_it - 1, std_progress
     warmup = config.critic_warmup if resume is None and config.warm_start else 0
     try:
         for it in range(start_it, start_it + config.iterations):
             frozen = it - start_it < warmup  # the critic learns the warm start's values first
             if config.ppo.std_final is not None:
-                done = start_done + (1.0 - start_done) * run_progress(
+                progress = std_progress + (1.0 - std_progress) * run_progress(
                     config, it - start_it, time.time() - start)
-                set_action_std(alg, config.ppo.std_at(done))
+                set_action_std(alg, config.ppo.std_at(progress))
             for p in alg.actor.parameters():
                 p.requires_grad_(not frozen)
             t0 = time.time()
@@ -366,17 +366,17 @@ def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_di
                      **{f"loss_{k}": float(v) for k, v in losses.items()},
                      **episode_summary(ended)})
             if (it + 1) % config.ppo.save_interval == 0:
-                save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config, done)
+                save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config, progress)
                 export(alg, log_dir / f"export_{it}", config.env.layout,
                        config.env.follower_action, config.env.yaw_rate,
                        config.env.side_motion)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
-                return last_it, "max_minutes", done
+                return last_it, "max_minutes", progress
     except KeyboardInterrupt as exc:
         # An update cut short leaves valid weights; the iteration's log line is missing.
-        return last_it, f"interrupted: {exc or 'Ctrl+C'}", done
-    return last_it, "iterations", done
+        return last_it, f"interrupted: {exc or 'Ctrl+C'}", progress
+    return last_it, "iterations", progress
 
 
 def run_progress(config: TrainConfig, done_iterations: int, wall_s: float) -> float:
