@@ -154,6 +154,10 @@ def test_scheduled_action_std_follows_the_schedule_and_is_not_learned():
     assert ppo.std_at(0.0) == list(ppo.init_std)
     assert np.allclose(ppo.std_at(1.0), np.asarray(ppo.init_std) * 0.25)
     assert np.allclose(ppo.std_at(0.5), np.asarray(ppo.init_std) * 0.625)
+    early = PPOConfig(std_final=0.25, std_anneal_end=0.5)  # final by half-way, then stays
+    assert np.allclose(early.std_at(0.25), np.asarray(ppo.init_std) * 0.625)
+    assert np.allclose(early.std_at(0.5), early.std_at(0.9))
+    assert np.allclose(early.std_at(0.9), np.asarray(ppo.init_std) * 0.25)
     cfg = TrainConfig(iterations=4, env=EnvConfig(num_envs=8, num_workers=1), ppo=ppo)
     assert run_progress(cfg, 2, 0.0) == 0.5
     cfg.max_minutes = 1.0
@@ -299,7 +303,8 @@ def test_train_flag_errors_are_one_line():
                         ("--failure-penalty", "30 --reward paper"),
                         ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
-                        ("--side-motion", "midpoint"), ("--side-motion", "sideways")):
+                        ("--side-motion", "midpoint"), ("--side-motion", "sideways"),
+                        ("--std-anneal-end", "0"), ("--std-anneal-end", "nan")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

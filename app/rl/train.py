@@ -59,6 +59,11 @@ class PPOConfig:
     # std is not learned but annealed linearly from init_std to init_std * std_final over
     # the run (its iterations or --max-minutes, whichever ends first).
     std_final: float | None = None
+    # The fraction of the run by which the annealed std reaches std_final; it stays there
+    # for the rest. Runs whose std reached its final value by about three quarters (they
+    # were slowed, so --max-minutes ended the anneal early) completed every validation
+    # episode; runs annealed to the very end mostly did not.
+    std_anneal_end: float = 1.0
     # A mirror-symmetric actor (app.rl.model.MirrorSymmetric): it answers a left turn
     # exactly as the mirrored right one. Without it every paper-layout policy here failed
     # most left 0.8 m U-turns and completed every right one.
@@ -66,7 +71,8 @@ class PPOConfig:
 
     def std_at(self, progress: float) -> list[float]:
         """The scheduled action std at ``progress`` (0..1) of the run."""
-        frac = 1.0 - min(max(progress, 0.0), 1.0) * (1.0 - float(self.std_final))
+        annealed = min(max(progress, 0.0) / self.std_anneal_end, 1.0)
+        frac = 1.0 - annealed * (1.0 - float(self.std_final))
         return [v * frac for v in self.init_std]
 
     def runner_cfg(self, layout_name: str, follower_action: str = "relative") -> dict:
@@ -266,7 +272,7 @@ def progress_of_std(ppo: PPOConfig, alg: PPO) -> float:
         return 0.0
     std = alg.actor.distribution.std_param.detach().reshape(-1, len(ppo.init_std))[0]
     frac = float((std / torch.as_tensor(ppo.init_std)).mean())
-    return min(max((1.0 - frac) / (1.0 - ppo.std_final), 0.0), 1.0)
+    return min(max((1.0 - frac) / (1.0 - ppo.std_final), 0.0), 1.0) * ppo.std_anneal_end
 
 
 def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:

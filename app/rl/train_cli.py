@@ -67,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--std-final", type=float, default=None,
                    help="anneal the action std (not learned) linearly to this fraction of its "
                         "initial value over the run (default: rsl-rl learns the std)")
+    p.add_argument("--std-anneal-end", type=float, default=PPOConfig.std_anneal_end,
+                   help="with --std-final: the fraction of the run by which the std reaches "
+                        "its final value, then stays there (default 1: the end of the run)")
     p.add_argument("--symmetric", action="store_true",
                    help="a mirror-symmetric actor: left turns answered as mirrored right ones "
                         "(preview layout, or paper with --follower-action speed)")
@@ -191,7 +194,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                                                            else 1.0)
                                      for v, k in zip(PPOConfig.init_std, DELTA_YAW_STD_SCALE,
                                                      strict=True)),
-                      std_final=args.std_final, symmetric=args.symmetric,
+                      std_final=args.std_final, std_anneal_end=args.std_anneal_end,
+                      symmetric=args.symmetric,
                       hidden_dims=args.hidden_dims, gamma=args.gamma),
         warm_start=args.warm_start,
         imitation=ImitationConfig(steps=args.demo_steps, seed=args.seed, workers=args.workers,
@@ -254,6 +258,8 @@ def main(argv: list[str]) -> int:
         p.error("--gamma: must be in [0.9, 1)")
     if args.std_final is not None and not 0.0 < args.std_final <= 1.0:
         p.error("--std-final: must be in (0, 1]")
+    if not 0.0 < args.std_anneal_end <= 1.0:  # also refuses nan
+        p.error("--std-anneal-end: must be in (0, 1]")
     resume = Path(args.resume) if args.resume else None
     if resume is not None and not resume.is_file():
         p.error(f"--resume: no checkpoint at {resume}")
