@@ -304,7 +304,8 @@ def test_train_flag_errors_are_one_line():
                         ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways"),
-                        ("--std-anneal-end", "0"), ("--std-anneal-end", "nan")):
+                        ("--std-anneal-end", "0"), ("--std-anneal-end", "nan"),
+                        ("--std-anneal-end", "0.75")):
         proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
                               cwd=ROOT,
                               capture_output=True, text=True, timeout=60)

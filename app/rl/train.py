@@ -60,9 +60,9 @@ class PPOConfig:
     # the run (its iterations or --max-minutes, whichever ends first).
     std_final: float | None = None
     # The fraction of the run by which the annealed std reaches std_final; it stays there
-    # for the rest. Runs whose std reached its final value by about three quarters (they
-    # were slowed, so --max-minutes ended the anneal early) completed every validation
-    # episode; runs annealed to the very end mostly did not.
+    # for the rest. Paper-layout runs that held the final std from three quarters on
+    # completed far more validation episodes than runs annealed to the end, and tracked
+    # less precisely (policies/TRAINING_LOG.md).
     std_anneal_end: float = 1.0
     # A mirror-symmetric actor (app.rl.model.MirrorSymmetric): it answers a left turn
     # exactly as the mirrored right one. Without it every paper-layout policy here failed

@@ -260,6 +260,8 @@ def main(argv: list[str]) -> int:
         p.error("--std-final: must be in (0, 1]")
     if not 0.0 < args.std_anneal_end <= 1.0:  # also refuses nan
         p.error("--std-anneal-end: must be in (0, 1]")
+    if args.std_anneal_end != 1.0 and args.std_final is None:
+        p.error("--std-anneal-end: needs --std-final (a learned std has no schedule)")
     resume = Path(args.resume) if args.resume else None
     if resume is not None and not resume.is_file():
         p.error(f"--resume: no checkpoint at {resume}")
