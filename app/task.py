@@ -42,7 +42,7 @@ __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTa
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
            "node_action_from_follower_speed", "FOLLOWER_ACTIONS",
            "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE",
-           "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE"]
+           "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE", "CLOSING_SCALE_RANGE"]
 
 OBS_DIM = 17
 EXTRA_DIM = 9
@@ -62,6 +62,11 @@ ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 DISTANCE_LIMITS = (0.5, 1.75)
 FORMATION_DISTANCE = SimConfig.spacing  # m: the robots' distance at a reset (0.55)
 FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
+# m: the formation term's scale when the robots are closer than FORMATION_DISTANCE
+# (--closing-scale; the default keeps the term symmetric). Every policy that failed on
+# validation with the formation term failed at the 0.5 m limit (0.495-0.499 m), none at
+# the far one: a steeper closing side pushes the formation away from the limit.
+CLOSING_SCALE_RANGE = (0.005, 0.1)
 # rad: the balance term (reward_terms) is 0.37 at 0.1 rad of imbalance. Why the term: the
 # payload turns on the robots' backs only by slipping, and in a steady turn it keeps the
 # yaw the entry left it. Paper-layout policies turned the ego in first and the payload
@@ -185,6 +190,7 @@ PRECISE_SETTINGS = (
                                                 "heading_weight")),
     ("speed_cap", SPEED_CAP_RANGE, SPEED_CAP, " m/s"),
     ("failure_penalty", FAILURE_PENALTY_RANGE, FAILURE_PENALTY, ""),
+    ("closing_scale", CLOSING_SCALE_RANGE, FORMATION_SCALE, " m"),
 )
 
 
@@ -199,6 +205,7 @@ class TaskConfig:
     heading_weight: float = 0.0  # precise only: share that pays for the heading alone
     speed_cap: float = SPEED_CAP  # precise only: m/s along the path beyond which it pays no more
     failure_penalty: float = FAILURE_PENALTY  # precise only: the cost of the failing step
+    closing_scale: float = FORMATION_SCALE  # precise only: formation scale below 0.55 m
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -282,7 +289,8 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
                  prev_action, d_r, dropped, off_path, imbalance=0.0,
                  distance_weight: float = 0.0, balance_weight: float = 0.0,
                  heading_weight: float = 0.0, speed_cap: float = SPEED_CAP,
-                 failure_penalty: float = FAILURE_PENALTY) -> dict[str, np.ndarray]:
+                 failure_penalty: float = FAILURE_PENALTY,
+                 closing_scale: float = FORMATION_SCALE) -> dict[str, np.ndarray]:
     """Every term of the chosen reward, and ``total`` (what PPO gets).
 
     ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
@@ -304,16 +312,18 @@ def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, ac
     logged for both rewards: ``distance_weight``, ``formation`` T_d = exp(-|d_r -
     FORMATION_DISTANCE| / FORMATION_SCALE) (the robots start 0.55 m apart and fail at 0.5;
     without it, policies closed from 0.55 to 0.50 m over 11 s while tracking to a
-    centimetre); ``balance_weight``, ``balance`` T_b = exp(-|imbalance| / BALANCE_SCALE),
-    imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f) (inputs 8 and 9; why: BALANCE_SCALE);
-    ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE). ``speed_cap``
-    (precise only; SPEED_CAP) clips v_along: no pay for going faster than it.
+    centimetre), with ``closing_scale`` (precise only) in place of FORMATION_SCALE when
+    d_r < FORMATION_DISTANCE; ``balance_weight``, ``balance`` T_b = exp(-|imbalance| /
+    BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f) (inputs 8 and 9; why:
+    BALANCE_SCALE); ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE).
+    ``speed_cap`` (precise only; SPEED_CAP) clips v_along: no pay for going faster than it.
     """
     xp = namespace(d_r, action)
     smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
     bad_distance = xp.asarray((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1]), float)
     dropped, off_path = xp.asarray(dropped, float), xp.asarray(off_path, float)
-    formation = xp.exp(-xp.abs(d_r - FORMATION_DISTANCE) / FORMATION_SCALE)
+    gap = d_r - FORMATION_DISTANCE
+    formation = xp.exp(-xp.where(gap < 0, -gap / closing_scale, gap / FORMATION_SCALE))
     balance = xp.exp(-xp.abs(xp.asarray(imbalance)) / BALANCE_SCALE) * xp.ones_like(formation)
     heading = xp.exp(-xp.abs(geo_he) / HEADING_SCALE)
     if kind == "paper":
@@ -428,7 +438,8 @@ class PathTask:
                              balance_weight=self.config.balance_weight,
                              heading_weight=self.config.heading_weight,
                              speed_cap=self.config.speed_cap,
-                             failure_penalty=self.config.failure_penalty)
+                             failure_penalty=self.config.failure_penalty,
+                             closing_scale=self.config.closing_scale)
         if action is not None:
             self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

@@ -122,6 +122,41 @@ def test_distance_weight_holds_the_formation_in_the_precise_reward_only():
     assert WorldBatch(env, np.arange(2)).task.config.distance_weight == 0.3
 
 
+def test_closing_scale_steepens_the_formation_term_below_the_start_distance_only():
+    """--closing-scale: the formation term's scale when the robots are closer than they
+    start; farther apart it keeps FORMATION_SCALE. Refused with the paper's reward and
+    outside its range; the CLI and the training env pass it to the task."""
+    from app.rl.env import EnvConfig, WorldBatch
+    from app.rl.train_cli import _parser, config_from_args
+
+    a = np.zeros((1, 5))
+
+    def formation(d_r, **kw):
+        return _terms("precise", 0.01, 0.02, 0.4, a, a, d_r, distance_weight=0.5,
+                      **kw)["formation"][0]
+    assert formation(0.53, closing_scale=0.01) == pytest.approx(math.exp(-2.0))
+    assert formation(0.53) == pytest.approx(math.exp(-0.02 / 0.03))
+    assert formation(0.57, closing_scale=0.01) == pytest.approx(formation(0.57))
+    assert formation(FORMATION_DISTANCE, closing_scale=0.01) == pytest.approx(1.0)
+    closer = _terms("precise", 0.01, 0.02, 0.4, a, a, 0.53, distance_weight=0.5,
+                    closing_scale=0.01)["total"][0]
+    assert closer < _terms("precise", 0.01, 0.02, 0.4, a, a, 0.57, distance_weight=0.5,
+                           closing_scale=0.01)["total"][0]
+    for bad in (0.0, 0.2, float("nan")):
+        with pytest.raises(ValueError, match="closing_scale"):
+            TaskConfig(reward="precise", closing_scale=bad)
+    with pytest.raises(ValueError, match="closing_scale"):
+        TaskConfig(reward="paper", closing_scale=0.01)
+    args = _parser().parse_args(["--distance-weight", "0.6", "--closing-scale", "0.01"])
+    assert config_from_args(args).env.closing_scale == 0.01
+    env = EnvConfig(num_envs=2, num_workers=1, closing_scale=0.01,
+                    paths=[("s", P.straight(5.0, 0.005))])
+    assert WorldBatch(env, np.arange(2)).task.config.closing_scale == 0.01
+    proc = subprocess.run([sys.executable, "-m", "app", "train", "--closing-scale", "0.5"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--closing-scale" in proc.stderr.strip().splitlines()[-1]
+
+
 def test_balance_weight_keeps_the_payload_yaw_midway_between_the_robots():
     """--balance-weight: the precise reward's share that pays for the payload's yaw midway
     between the robots' (inputs 8 and 9 equal), computed by PathTask from the poses."""

@@ -39,6 +39,7 @@ from app.sim.world import CONTROL_DT, SimConfig, World
 from app.task import (
     ACT_DIM,
     FAILURE_PENALTY,
+    FORMATION_SCALE,
     PREV_ACTION,
     SPEED_CAP,
     PathTask,
@@ -83,6 +84,7 @@ class EnvConfig:
     heading_weight: float = 0.0  # precise: the steep heading term's share (task.reward_terms)
     speed_cap: float = SPEED_CAP  # precise: m/s along the path it pays for (task.reward_terms)
     failure_penalty: float = FAILURE_PENALTY  # precise: the failing step's cost
+    closing_scale: float = FORMATION_SCALE  # precise: m, the formation term below 0.55 m
     obs_noise: float = 0.005  # sigma (m, rad, m/s): the paper's 0.05 swamps cm tracking
     action_noise: float = 0.02
     payload_friction: tuple[float, float] = (0.4, 0.7)
@@ -143,7 +145,8 @@ class WorldBatch:
                               balance_weight=config.balance_weight,
                               heading_weight=config.heading_weight,
                               speed_cap=config.speed_cap,
-                              failure_penalty=config.failure_penalty)
+                              failure_penalty=config.failure_penalty,
+                              closing_scale=config.closing_scale)
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # The worlds share one firmware batch: their robots' firmware is one numpy

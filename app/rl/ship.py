@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from app.task import ACTION_LIMITS, ACTION_NAMES, FAILURE_PENALTY, SPEED_CAP
+from app.task import ACTION_LIMITS, ACTION_NAMES, FAILURE_PENALTY, FORMATION_SCALE, SPEED_CAP
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -151,6 +151,7 @@ def build_card(lay: dict, config: dict, rows: list[dict], iteration: int,
         "reward_heading_weight": config["env"].get("heading_weight", 0.0),
         "reward_speed_cap": config["env"].get("speed_cap", SPEED_CAP),
         "reward_failure_penalty": config["env"].get("failure_penalty", FAILURE_PENALTY),
+        "reward_closing_scale": config["env"].get("closing_scale", FORMATION_SCALE),
         "training_bump_share": config["env"].get("bump_fraction", 0.0),
         "training_s2_share": config["env"].get("s2_fraction"),
         "training_paths": len(config["env"].get("paths", [])),

@@ -18,6 +18,7 @@ from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
 from app.side import SIDE_MOTIONS
 from app.task import (
+    CLOSING_SCALE_RANGE,
     FAILURE_PENALTY_RANGE,
     FOLLOWER_ACTIONS,
     REWARDS,
@@ -117,6 +118,12 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heading-weight", type=float, default=EnvConfig.heading_weight,
                    help="precise reward: this share of it (0..1) pays for the payload's "
                         "heading at the 0.05 rad scale (app/task.py reward_terms)")
+    p.add_argument("--closing-scale", type=float, default=EnvConfig.closing_scale,
+                   metavar="M", help="precise reward with --distance-weight: the formation "
+                        "term's scale (m) when the robots are closer than the 0.55 m they "
+                        f"start at ({CLOSING_SCALE_RANGE[0]}-{CLOSING_SCALE_RANGE[1]}; "
+                        "default the same 0.03 m as farther apart): smaller keeps them off "
+                        "the 0.5 m limit")
     p.add_argument("--speed-cap", type=float, default=EnvConfig.speed_cap, metavar="M_PER_S",
                    help="precise reward: it pays for speed along the path up to this "
                         f"({SPEED_CAP_RANGE[0]}-{SPEED_CAP_RANGE[1]} m/s; default the ego's "
@@ -181,6 +188,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       balance_weight=args.balance_weight,
                       heading_weight=args.heading_weight, speed_cap=args.speed_cap,
                       failure_penalty=args.failure_penalty,
+                      closing_scale=args.closing_scale,
                       bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
                       edge_height_fraction=args.edge_heights,
                       obs_noise=args.obs_noise,
@@ -249,7 +257,8 @@ def main(argv: list[str]) -> int:
     try:  # the task's own check of the weights and the reward they go with
         TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
                    balance_weight=args.balance_weight, heading_weight=args.heading_weight,
-                   speed_cap=args.speed_cap, failure_penalty=args.failure_penalty)
+                   speed_cap=args.speed_cap, failure_penalty=args.failure_penalty,
+                   closing_scale=args.closing_scale)
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
