@@ -1,4 +1,5 @@
-"""The path-carrying task: observation, reward and terminations, shared by every front end.
+"""The path-carrying task: observation, reward (app/reward.py) and terminations, shared by
+every front end.
 
 Training (a batch of worlds), evaluation, the browser and the ROS bridge (one world) all
 call the same :class:`PathTask`, so the policy sees the same numbers everywhere. Everything
@@ -35,14 +36,31 @@ import numpy as np
 from app import geometry
 from app.arrays import is_torch, namespace
 from app.paths import TrackedPath
+from app.reward import (  # the reward's names are the task's too (a task has one reward)
+    BALANCE_SCALE,
+    CLOSING_SCALE_RANGE,
+    DISTANCE_LIMITS,
+    FAILURE_PENALTY,
+    FAILURE_PENALTY_RANGE,
+    FORMATION_DISTANCE,
+    FORMATION_SCALE,
+    HEADING_SCALE,
+    PRECISE_SETTINGS,
+    REWARDS,
+    SPEED_CAP,
+    SPEED_CAP_RANGE,
+    reward_terms,
+)
 from app.side import split
-from app.sim.world import ACTION_LIMITS, DROP_Z, SimConfig
+from app.sim.world import ACTION_LIMITS, DROP_Z
 
 __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTask",
            "TaskConfig", "StepResult", "observation", "sanitize_action", "perturb_action",
            "node_action_from_follower_speed", "FOLLOWER_ACTIONS",
            "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE",
-           "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE", "CLOSING_SCALE_RANGE"]
+           "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE", "CLOSING_SCALE_RANGE", "DISTANCE_LIMITS",
+           "FORMATION_DISTANCE", "FORMATION_SCALE", "BALANCE_SCALE", "HEADING_SCALE",
+           "reward_terms"]
 
 OBS_DIM = 17
 EXTRA_DIM = 9
@@ -59,38 +77,10 @@ EXTRA_NAMES = ("signed_cross_track_error",) + tuple(
     f"path_{axis}_{d:g}m_in_payload" for d in PREVIEW_AHEAD for axis in ("x", "y"))
 ACTION_NAMES = ("v_e", "w_e", "v_fx", "v_fy", "w_f")
 
-DISTANCE_LIMITS = (0.5, 1.75)
-FORMATION_DISTANCE = SimConfig.spacing  # m: the robots' distance at a reset (0.55)
-FORMATION_SCALE = 0.03  # m: the reward's formation term halves 2 cm off it
-# m: the formation term's scale when the robots are closer than FORMATION_DISTANCE
-# (--closing-scale; the default keeps the term symmetric). Every policy that failed on
-# validation with the formation term failed at the 0.5 m limit (0.495-0.499 m), none at
-# the far one: a steeper closing side pushes the formation away from the limit.
-CLOSING_SCALE_RANGE = (0.005, 0.1)
-# rad: the balance term (reward_terms) is 0.37 at 0.1 rad of imbalance. Why the term: the
-# payload turns on the robots' backs only by slipping, and in a steady turn it keeps the
-# yaw the entry left it. Paper-layout policies turned the ego in first and the payload
-# stayed with the follower (yaw_e - yaw_p = 0.46, yaw_p - yaw_f = 0.20 rad in a 0.8 m
-# turn, against 0.33 each on the path): 0.13 rad behind the path for the whole turn, with
-# proportional or integrated yaw rates alike (--yaw-rate delta). The heading term pays for
-# that only over the turn; the imbalance shows on the step that causes it.
-BALANCE_SCALE = 0.1
-# rad: the heading term (reward_terms, --heading-weight) is 0.37 at 0.05 rad, the bar's HE.
-# The precise tracking term's own heading factor is half as steep (half of it decays over
-# 0.3 rad), and paper-layout policies held 0.08-0.09 rad through steady turns under it.
-HEADING_SCALE = 0.05
-# m/s: the precise reward pays for speed along the path up to this (--speed-cap). The
-# default is the ego's speed limit; trained policies then carry the payload at 0.45-0.5 m/s.
-# A paper-layout run capped at 0.35 tracked worse, not better (policies/TRAINING_LOG.md).
-SPEED_CAP = float(ACTION_LIMITS[0])
-SPEED_CAP_RANGE = (0.1, SPEED_CAP)
-FAILURE_PENALTY = 10.0  # the precise reward's cost of a failed step (drop, off path, distance)
-FAILURE_PENALTY_RANGE = (0.0, 100.0)
 CTE_LIMIT = 0.5
 GOAL_RADIUS = 0.3
 TIME_LIMIT = 60.0
 SEARCH_WINDOW = 1.0  # m of arc length around the last nearest waypoint
-REWARDS = ("paper", "precise")
 
 
 def sanitize_action(raw) -> np.ndarray:
@@ -184,15 +174,6 @@ def observation_noise(x: np.ndarray, sigma: float, rng: np.random.Generator,
     return x + noise
 
 
-# The precise reward's settings: (name, range, default, unit); the paper's takes the defaults.
-PRECISE_SETTINGS = (
-    *((name, (0.0, 1.0), 0.0, "") for name in ("distance_weight", "balance_weight",
-                                                "heading_weight")),
-    ("speed_cap", SPEED_CAP_RANGE, SPEED_CAP, " m/s"),
-    ("failure_penalty", FAILURE_PENALTY_RANGE, FAILURE_PENALTY, ""),
-    ("closing_scale", CLOSING_SCALE_RANGE, FORMATION_SCALE, " m"),
-)
-
 
 @dataclass
 class TaskConfig:
@@ -283,79 +264,6 @@ def path_preview(path: TrackedPath, payload: np.ndarray, nearest: np.ndarray,
     c, s = xp.cos(payload[:, 2])[:, None], xp.sin(payload[:, 2])[:, None]
     x, y = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
     return xp.stack([x, y], axis=-1).reshape(len(payload), -1)
-
-
-def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,
-                 prev_action, d_r, dropped, off_path, imbalance=0.0,
-                 distance_weight: float = 0.0, balance_weight: float = 0.0,
-                 heading_weight: float = 0.0, speed_cap: float = SPEED_CAP,
-                 failure_penalty: float = FAILURE_PENALTY,
-                 closing_scale: float = FORMATION_SCALE) -> dict[str, np.ndarray]:
-    """Every term of the chosen reward, and ``total`` (what PPO gets).
-
-    ``paper``: the paper's code exactly: 4 exp(-7 e_c) exp(-3 |e_h| / pi) v_payload
-    exp(-0.05 |a - a_prev|) - 4 [bad distance] - 10 [dropped] - 10 [off path], clipped at
-    zero; v_payload is the payload's forward speed in its own frame. The clip makes the
-    penalties inert whenever the positive part is small, and exp(-7 e_c) is still 81% of
-    its maximum at 3 cm: it rewards speed, not precision.
-
-    ``precise``: reward per metre carried along the path, steep at the centimetre scale
-    and still shaped far from it: 4 v_along (0.2 + 0.8 T_c T_h) exp(-0.05 |a - a_prev|) with
-    T_c = 0.5 exp(-|e_c| / 0.02) + 0.3 exp(-|e_c| / 0.1) + 0.2 exp(-|e_c| / 0.3) and
-    T_h = 0.5 exp(-|e_h| / 0.05) + 0.5 exp(-|e_h| / 0.3), on the geometric errors (the true
-    distance to the polyline, so 0.1 m-spaced paths are not penalised for the paper metric's
-    floor), minus ``failure_penalty`` (FAILURE_PENALTY) on any failure, not clipped. (A
-    single exp(-|e_c| / 0.02) left no signal beyond 10 cm, and PPO did not learn to come
-    back to the path.)
-
-    Each weight w (precise only) scales the positive part by 1 - w + w T for its term T,
-    logged for both rewards: ``distance_weight``, ``formation`` T_d = exp(-|d_r -
-    FORMATION_DISTANCE| / FORMATION_SCALE) (the robots start 0.55 m apart and fail at 0.5;
-    without it, policies closed from 0.55 to 0.50 m over 11 s while tracking to a
-    centimetre), with ``closing_scale`` (precise only) in place of FORMATION_SCALE when
-    d_r < FORMATION_DISTANCE; ``balance_weight``, ``balance`` T_b = exp(-|imbalance| /
-    BALANCE_SCALE), imbalance = (yaw_e - yaw_p) - (yaw_p - yaw_f) (inputs 8 and 9; why:
-    BALANCE_SCALE); ``heading_weight``, ``heading`` T_e = exp(-|geo_he| / HEADING_SCALE).
-    ``speed_cap`` (precise only; SPEED_CAP) clips v_along: no pay for going faster than it.
-    """
-    xp = namespace(d_r, action)
-    smooth = xp.exp(-0.05 * xp.linalg.norm(action - prev_action, axis=1))
-    bad_distance = xp.asarray((d_r <= DISTANCE_LIMITS[0]) | (d_r >= DISTANCE_LIMITS[1]), float)
-    dropped, off_path = xp.asarray(dropped, float), xp.asarray(off_path, float)
-    gap = d_r - FORMATION_DISTANCE
-    formation = xp.exp(-xp.where(gap < 0, -gap / closing_scale, gap / FORMATION_SCALE))
-    balance = xp.exp(-xp.abs(xp.asarray(imbalance)) / BALANCE_SCALE) * xp.ones_like(formation)
-    heading = xp.exp(-xp.abs(geo_he) / HEADING_SCALE)
-    if kind == "paper":
-        track = xp.exp(-7.0 * xp.abs(e_c)) * xp.exp(-3.0 * xp.abs(e_h) / np.pi)
-        positive = 4.0 * track * v_forward * smooth
-        penalty = 4.0 * bad_distance + 10.0 * dropped + 10.0 * off_path
-        before_clip = positive - penalty
-        total = xp.maximum(before_clip, 0.0)
-    else:
-        ec, eh = xp.abs(geo_cte), xp.abs(geo_he)
-        track = ((0.5 * xp.exp(-ec / 0.02) + 0.3 * xp.exp(-ec / 0.1) + 0.2 * xp.exp(-ec / 0.3))
-                 * (0.5 * xp.exp(-eh / 0.05) + 0.5 * xp.exp(-eh / 0.3)))
-        positive = (4.0 * xp.clip(v_along, -speed_cap, speed_cap) * (0.2 + 0.8 * track) * smooth
-                    * _shares((distance_weight, formation), (balance_weight, balance),
-                              (heading_weight, heading)))
-        failed = xp.maximum(xp.maximum(bad_distance, dropped), off_path)
-        penalty = failure_penalty * failed
-        before_clip = positive - penalty
-        total = before_clip
-    return {"track": track, "speed": v_forward if kind == "paper" else v_along,
-            "smooth": smooth, "formation": formation, "balance": balance, "heading": heading,
-            "positive": positive,
-            "penalty_bad_distance": bad_distance, "penalty_dropped": dropped,
-            "penalty_off_path": off_path, "before_clip": before_clip, "total": total}
-
-
-def _shares(*weighted):
-    """The product of 1 - w + w T over (weight w, term T) pairs."""
-    out = 1.0
-    for w, term in weighted:
-        out = out * (1.0 - w + w * term)
-    return out
 
 
 class PathTask:

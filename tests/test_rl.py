@@ -287,7 +287,9 @@ def test_train_edge_heights_stand_the_robots_at_the_papers_two_heights():
     assert uniform == heights(0.0)  # the same seed, the same draws
 
 
-def test_train_flag_errors_are_one_line():
+def test_train_flag_errors_are_one_line(monkeypatch, capsys):
+    from app.rl import train_cli
+
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
                         ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
@@ -305,12 +307,25 @@ def test_train_flag_errors_are_one_line():
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways"),
                         ("--std-anneal-end", "0"), ("--std-anneal-end", "nan"),
-                        ("--std-anneal-end", "0.75")):
-        proc = subprocess.run([sys.executable, "-m", "app", "train", flag, *value.split()],
-                              cwd=ROOT,
-                              capture_output=True, text=True, timeout=60)
-        assert proc.returncode == 2 and flag in proc.stderr
-        assert len(proc.stderr.strip().splitlines()[-1]) < 200
+                        ("--std-anneal-end", "0.75"), ("--closing-scale", "0.5"),
+                        ("--closing-scale", "0"), ("--closing-scale", "0.01 --reward paper")):
+        # In-process (30 interpreter starts are minutes on a loaded machine); a flag that
+        # slipped through would reach train(), which fails the test instead of training.
+        monkeypatch.setattr(train_cli, "train", _refuse_to_train)
+        with pytest.raises(SystemExit) as stopped:
+            train_cli.main([flag, *value.split()])
+        err = capsys.readouterr().err
+        assert stopped.value.code == 2 and flag in err, (flag, value, err)
+        assert len(err.strip().splitlines()[-1]) < 200
+    # The real entry point says the same in one line.
+    proc = subprocess.run([sys.executable, "-m", "app", "train", "--seed", "-1"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
+        "--seed: must be >= 0")
+
+
+def _refuse_to_train(*args, **kwargs):
+    raise AssertionError("a bad flag reached train()")
 
 
 def _assert_onnx_matches_torch(pt: Path, onnx_file: Path, n: int = 1000):

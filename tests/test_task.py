@@ -152,9 +152,7 @@ def test_closing_scale_steepens_the_formation_term_below_the_start_distance_only
     env = EnvConfig(num_envs=2, num_workers=1, closing_scale=0.01,
                     paths=[("s", P.straight(5.0, 0.005))])
     assert WorldBatch(env, np.arange(2)).task.config.closing_scale == 0.01
-    proc = subprocess.run([sys.executable, "-m", "app", "train", "--closing-scale", "0.5"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "--closing-scale" in proc.stderr.strip().splitlines()[-1]
+    # Its CLI errors: tests/test_rl.py test_train_flag_errors_are_one_line.
 
 
 def test_balance_weight_keeps_the_payload_yaw_midway_between_the_robots():

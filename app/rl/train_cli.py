@@ -111,13 +111,13 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reward", choices=REWARDS, default=EnvConfig.reward)
     p.add_argument("--distance-weight", type=float, default=EnvConfig.distance_weight,
                    help="precise reward: this share of it (0..1) holds the robots' distance "
-                        "near the 0.55 m they start at (app/task.py reward_terms)")
+                        "near the 0.55 m they start at (app/reward.py reward_terms)")
     p.add_argument("--balance-weight", type=float, default=EnvConfig.balance_weight,
                    help="precise reward: this share of it (0..1) keeps the payload's yaw "
-                        "midway between the robots' (app/task.py reward_terms)")
+                        "midway between the robots' (app/reward.py reward_terms)")
     p.add_argument("--heading-weight", type=float, default=EnvConfig.heading_weight,
                    help="precise reward: this share of it (0..1) pays for the payload's "
-                        "heading at the 0.05 rad scale (app/task.py reward_terms)")
+                        "heading at the 0.05 rad scale (app/reward.py reward_terms)")
     p.add_argument("--closing-scale", type=float, default=EnvConfig.closing_scale,
                    metavar="M", help="precise reward with --distance-weight: the formation "
                         "term's scale (m) when the robots are closer than the 0.55 m they "
