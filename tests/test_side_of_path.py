@@ -78,7 +78,7 @@ def test_the_shipped_paper_policy_steers_back_only_with_its_side_memory():
     assert card["layout"]["name"] == "paper"
     if card["config"]["env"].get("follower_action") == "speed_side":
         for offset in (0.1, -0.1):  # the wrong first guess costs about 2 s (known_limits)
-            _steers_back(ctrl, offset, settle=300)
+            _steers_back(ctrl, offset, settle=225)
         return
     obs, _ = _inputs_at_offset(0.1)
     cmd = ctrl.act(ControlInput(0.0, np.zeros((3, 3)), obs, None))
