@@ -45,6 +45,14 @@ PRECISE_SETTINGS = (
     ("failure_penalty", FAILURE_PENALTY_RANGE, FAILURE_PENALTY, ""),
     ("closing_scale", CLOSING_SCALE_RANGE, FORMATION_SCALE, " m"),
 )
+PRECISE_NAMES = tuple(name for name, *_ in PRECISE_SETTINGS)  # reward_terms' keywords
+
+
+def precise_settings(source) -> dict[str, float]:
+    """The precise reward's settings read off ``source`` (a TaskConfig, EnvConfig or the
+    train CLI's arguments: each has them under the same names), for reward_terms or
+    TaskConfig."""
+    return {name: getattr(source, name) for name in PRECISE_NAMES}
 
 
 def reward_terms(kind: str, *, e_c, e_h, geo_cte, geo_he, v_forward, v_along, action,

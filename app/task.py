@@ -49,6 +49,7 @@ from app.reward import (  # the reward's names are the task's too (a task has on
     REWARDS,
     SPEED_CAP,
     SPEED_CAP_RANGE,
+    precise_settings,
     reward_terms,
 )
 from app.side import split
@@ -60,7 +61,7 @@ __all__ = ["ACTION_LIMITS", "DROP_Z", "OBS_DIM", "EXTRA_DIM", "ACT_DIM", "PathTa
            "observation_noise", "REWARDS", "SPEED_CAP", "SPEED_CAP_RANGE",
            "FAILURE_PENALTY", "FAILURE_PENALTY_RANGE", "CLOSING_SCALE_RANGE", "DISTANCE_LIMITS",
            "FORMATION_DISTANCE", "FORMATION_SCALE", "BALANCE_SCALE", "HEADING_SCALE",
-           "reward_terms"]
+           "reward_terms", "precise_settings"]
 
 OBS_DIM = 17
 EXTRA_DIM = 9
@@ -342,12 +343,7 @@ class PathTask:
                              geo_he=geo_he, v_forward=v_forward, v_along=v_along, action=act,
                              prev_action=prev, d_r=d_r, dropped=dropped, off_path=off_path,
                              imbalance=obs[:, 8] - obs[:, 9],
-                             distance_weight=self.config.distance_weight,
-                             balance_weight=self.config.balance_weight,
-                             heading_weight=self.config.heading_weight,
-                             speed_cap=self.config.speed_cap,
-                             failure_penalty=self.config.failure_penalty,
-                             closing_scale=self.config.closing_scale)
+                             **precise_settings(self.config))
         if action is not None:
             self.prev_action = xp.copy(act)
         result = StepResult(obs=obs, extra=extra, reward=terms["total"], paper_cte=cte,

@@ -290,6 +290,9 @@ def test_train_edge_heights_stand_the_robots_at_the_papers_two_heights():
 def test_train_flag_errors_are_one_line(monkeypatch, capsys):
     from app.rl import train_cli
 
+    # In-process (30 interpreter starts are minutes on a loaded machine); a flag that
+    # slipped through would reach train(), which fails the test instead of training.
+    monkeypatch.setattr(train_cli, "train", _refuse_to_train)
     for flag, value in (("--seed", "-1"), ("--learner-threads", "0"),
                         ("--distance-weight", "2"), ("--distance-weight", "0.2 --reward paper"),
                         ("--bumps", "1.5"), ("--bumps", "nan"), ("--yaw-rate", "delta"),
@@ -309,9 +312,6 @@ def test_train_flag_errors_are_one_line(monkeypatch, capsys):
                         ("--std-anneal-end", "0"), ("--std-anneal-end", "nan"),
                         ("--std-anneal-end", "0.75"), ("--closing-scale", "0.5"),
                         ("--closing-scale", "0"), ("--closing-scale", "0.01 --reward paper")):
-        # In-process (30 interpreter starts are minutes on a loaded machine); a flag that
-        # slipped through would reach train(), which fails the test instead of training.
-        monkeypatch.setattr(train_cli, "train", _refuse_to_train)
         with pytest.raises(SystemExit) as stopped:
             train_cli.main([flag, *value.split()])
         err = capsys.readouterr().err

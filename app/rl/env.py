@@ -47,6 +47,7 @@ from app.task import (
     node_action_from_follower_speed,
     observation_noise,
     perturb_action,
+    precise_settings,
     sanitize_action,
     yaw_rates_from_delta,
 )
@@ -141,12 +142,7 @@ class WorldBatch:
         self.n = len(self.ids)
         self.rng = np.random.default_rng([config.seed, int(self.ids[0])])
         task_cfg = TaskConfig(time_limit=config.time_limit, reward=config.reward,
-                              distance_weight=config.distance_weight,
-                              balance_weight=config.balance_weight,
-                              heading_weight=config.heading_weight,
-                              speed_cap=config.speed_cap,
-                              failure_penalty=config.failure_penalty,
-                              closing_scale=config.closing_scale)
+                              **precise_settings(config))
         self.path_objs = [P.TrackedPath(pts, name) for name, pts in config.paths]
         self.path_of = self.ids % len(self.path_objs)
         # The worlds share one firmware batch: their robots' firmware is one numpy

@@ -25,6 +25,7 @@ from app.task import (
     SPEED_CAP_RANGE,
     YAW_RATES,
     TaskConfig,
+    precise_settings,
 )
 
 
@@ -183,12 +184,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
-                      layout=args.layout, reward=args.reward,
-                      distance_weight=args.distance_weight,
-                      balance_weight=args.balance_weight,
-                      heading_weight=args.heading_weight, speed_cap=args.speed_cap,
-                      failure_penalty=args.failure_penalty,
-                      closing_scale=args.closing_scale,
+                      layout=args.layout, reward=args.reward, **precise_settings(args),
                       bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
                       edge_height_fraction=args.edge_heights,
                       obs_noise=args.obs_noise,
@@ -255,10 +251,7 @@ def main(argv: list[str]) -> int:
         except ValueError as exc:
             p.error(f"--symmetric: {exc}")
     try:  # the task's own check of the weights and the reward they go with
-        TaskConfig(reward=args.reward, distance_weight=args.distance_weight,
-                   balance_weight=args.balance_weight, heading_weight=args.heading_weight,
-                   speed_cap=args.speed_cap, failure_penalty=args.failure_penalty,
-                   closing_scale=args.closing_scale)
+        TaskConfig(reward=args.reward, **precise_settings(args))
     except ValueError as exc:
         name, why = str(exc).split(": ", 1)
         p.error(f"--{name.replace('_', '-')}: {why}")
