@@ -505,6 +505,47 @@ def test_reversal_routes_turn_back_and_forth_at_tight_radii_for_training_only():
         "reversal_0_0", "reversal_0_1", "reversal_0_2"]
 
 
+def _turns(pts: np.ndarray, tighter_than: float) -> list[float]:
+    """The signed heading change (rad) of each stretch curved tighter than this radius."""
+    heading = np.unwrap(np.arctan2(*np.diff(pts, axis=0).T[::-1]))
+    k = paths.curvature(pts)[: len(heading) - 1]
+    curved = np.abs(k) > 1.0 / tighter_than
+    edges = np.flatnonzero(np.diff(np.r_[0, curved.astype(int), 0]))
+    return [float(heading[b] - heading[a]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def test_u_turn_routes_are_serpentines_of_tight_180_degree_turns_for_training_only():
+    """``train --u-turn-routes N``: routes of 180-degree turns at 0.8-1.2 m radius, each
+    the other way from the last, half of them at 0.1 m spacing, from a training-only seed
+    stream, added after the other training routes; a route never runs over itself."""
+    from app.rl.env import training_paths
+    from app.rl.routes import MIN_RADIUS, TRAIN, U_TURN_RADIUS, U_TURNS, routes
+    from app.rl.validate import validation_paths
+
+    made = routes(8, 0, U_TURNS)
+    assert [n for n, _ in made] == [f"u_turn_0_{i}" for i in range(8)]
+    spacings = [paths.TrackedPath(p).spacing for _, p in made]
+    assert all(s == pytest.approx(0.005, rel=0.05) or s == pytest.approx(0.1, rel=0.05)
+               for s in spacings)
+    assert 2 <= sum(s > 0.05 for s in spacings) <= 6
+    for _, p in made:
+        turns = _turns(p, U_TURN_RADIUS * 1.05)
+        assert len(turns) >= 3
+        assert all(abs(abs(t) - math.pi) < 0.25 for t in turns)  # (curvature smears)
+        assert all(a * b < 0 for a, b in zip(turns, turns[1:], strict=False))
+        assert np.abs(paths.curvature(p)).max() <= 1 / MIN_RADIUS * 1.02
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+        step = max(1, len(p) // 400)
+        q, sq = p[::step], s[::step]
+        apart = np.abs(sq[:, None] - sq[None]) > 4.0
+        assert np.linalg.norm(q[:, None] - q[None], axis=2)[apart].min() > 1.0
+    held_out = validation_paths(3) + validation_paths(3, test=True) + routes(6, 0, TRAIN)
+    assert not {tuple(np.round(p[5], 6)) for _, p in made} & {
+        tuple(np.round(p[5], 6)) for _, p in held_out}
+    assert [n for n, _ in training_paths(reversals=1, u_turns=2)] == [
+        n for n, _ in training_paths()] + ["reversal_0_0", "u_turn_0_0", "u_turn_0_1"]
+
+
 def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     """``app.rl.validate --kinds``: path kinds the route generator does not make, dense and
     0.1 m spaced, none tighter than the drawing tool's radius, and the classical baseline

@@ -233,9 +233,10 @@ def test_train_reversal_routes_join_the_training_paths():
     from app.rl.train_cli import _parser, config_from_args
 
     names = [n for n, _ in config_from_args(_parser().parse_args(
-        ["--reversal-routes", "4"])).env.paths]
+        ["--reversal-routes", "4", "--u-turn-routes", "2"])).env.paths]
     usual = [n for n, _ in config_from_args(_parser().parse_args([])).env.paths]
-    assert len(usual) == 32 and names == usual + [f"reversal_0_{i}" for i in range(4)]
+    assert len(usual) == 32 and names == usual + [f"reversal_0_{i}" for i in range(4)] + [
+        "u_turn_0_0", "u_turn_0_1"]
 
 
 def test_train_routes_and_s2_share_set_the_training_worlds():
@@ -302,7 +303,9 @@ def test_train_flag_errors_are_one_line(monkeypatch, capsys):
                         ("--reversal-routes", "5 --paths straight"), ("--routes", "0"),
                         ("--routes", "301"), ("--routes", "40 --paths straight"),
                         ("--routes", "100 --reversal-routes 40"),
-                        ("--reversal-routes", "120"),
+                        ("--reversal-routes", "120"), ("--u-turn-routes", "-1"),
+                        ("--u-turn-routes", "201"), ("--u-turn-routes", "3 --paths straight"),
+                        ("--u-turn-routes", "100"),
                         ("--s2-fraction", "1.5"), ("--s2-fraction", "nan"),
                         ("--failure-penalty", "-1"), ("--edge-heights", "2"),
                         ("--failure-penalty", "30 --reward paper"),

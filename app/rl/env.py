@@ -30,7 +30,7 @@ import numpy as np
 from app import paths as P
 from app.layouts import CRITIC, actor_dim, layout
 from app.model import dimensions as D
-from app.rl.routes import REVERSALS, TRAIN, routes
+from app.rl.routes import REVERSALS, TRAIN, U_TURNS, routes
 from app.rl.workers import WorkerPool
 from app.side import side_estimate
 from app.sim.batch import planar_poses_of, step_worlds
@@ -63,15 +63,17 @@ EPISODE_FIELDS = ("return", "length") + CAUSES + tuple(f"term_{t}" for t in TERM
 TRAINING_ROUTES = 30  # generated routes in the default training set
 
 
-def training_paths(seed: int = 0, count: int = TRAINING_ROUTES, reversals: int = 0
-                   ) -> list[tuple[str, np.ndarray]]:
+def training_paths(seed: int = 0, count: int = TRAINING_ROUTES, reversals: int = 0,
+                   u_turns: int = 0) -> list[tuple[str, np.ndarray]]:
     """The paper's training path (and its mirror), ``count`` generated routes (turns
-    down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py) and
-    ``reversals`` routes of back-to-back opposite arcs (routes.reversal_pieces). None of
-    them is an evaluation path; validation uses another seed stream."""
+    down to 0.8 m radius, S-bends, U-turns, lane changes; app/rl/routes.py),
+    ``reversals`` routes of back-to-back opposite arcs (routes.reversal_pieces) and
+    ``u_turns`` serpentines of 180-degree turns (routes.u_turn_pieces). None of them is an
+    evaluation path; validation uses another seed stream."""
     mirror = GRADUAL_SINE * [1.0, -1.0]
     return [("gradual_sine", GRADUAL_SINE), ("gradual_sine_mirrored", mirror),
-            *routes(count, seed, TRAIN), *routes(reversals, seed, REVERSALS)]
+            *routes(count, seed, TRAIN), *routes(reversals, seed, REVERSALS),
+            *routes(u_turns, seed, U_TURNS)]
 
 
 @dataclass

@@ -3,8 +3,9 @@ to the drawing tool's minimum radius (0.8 m), S-bends, 180-degree turns and lane
 at 0.005 m and 0.1 m spacing, in any direction.
 
 Training and validation draw from disjoint seed streams (``TRAIN`` and ``VALIDATION``), and
-neither is a ``table`` path or a file in ``paths/``. ``REVERSALS`` is a training-only stream
-of :func:`reversal_pieces` routes (``train --reversal-routes``).
+neither is a ``table`` path or a file in ``paths/``. ``REVERSALS`` and ``U_TURNS`` are
+training-only streams of :func:`reversal_pieces` and :func:`u_turn_pieces` routes
+(``train --reversal-routes``, ``train --u-turn-routes``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ MIN_RADIUS = 0.8  # m, the drawing tool's smoothing radius
 TRAIN, VALIDATION, TEST = 0, 1, 2  # seed streams (TEST: for the figures, never selected on)
 REVERSALS = 3  # training only: routes of back-to-back opposite arcs (reversal_pieces)
 REVERSAL_RADIUS = 1.5  # m: the widest arc of a reversal route
+U_TURNS = 4  # training only: routes of 180-degree turns, half at 0.1 m spacing (u_turn_pieces)
+U_TURN_RADIUS = 1.2  # m: the widest 180-degree turn of a U-turn route
 
 
 def _radius(rng: np.random.Generator, low: float, high: float) -> float:
@@ -74,6 +77,26 @@ def reversal_pieces(rng: np.random.Generator, length: float) -> list[tuple[float
     return pieces
 
 
+def u_turn_pieces(rng: np.random.Generator, length: float) -> list[tuple[float, float]]:
+    """(length, curvature) pieces: a lead-in straight, then 180-degree turns at 0.8-1.2 m
+    radius with straights of 0.5-2 m between, each turning the other way from the last (a
+    serpentine, so the route never runs over itself). Why: on a 0.1 m-spaced path the
+    paper's e_h is measured against a segment about one segment ahead, so on a long arc
+    of radius r it reads a steady +0.1/r rad (0.125 rad at 0.8 m) that the policy must
+    learn to read as "on the arc" and not steer against; a route of :func:`random_pieces`
+    holds a tight 180-degree turn at 0.1 m spacing in few routes (policies/TRAINING_LOG.md)."""
+    pieces = [(float(rng.uniform(1.0, 1.5)), 0.0)]
+    total, sign = pieces[0][0], 1.0 if rng.random() < 0.5 else -1.0
+    while total < length:
+        r = _radius(rng, MIN_RADIUS, U_TURN_RADIUS)
+        new = [(r * math.pi, sign / r), (float(rng.uniform(0.5, 2.0)), 0.0)]
+        pieces += new
+        total += sum(p[0] for p in new)
+        sign = -sign
+    pieces.append((1.0, 0.0))
+    return pieces
+
+
 Pieces = Callable[[np.random.Generator, float], list[tuple[float, float]]]
 
 
@@ -89,11 +112,13 @@ def routes(count: int, seed: int, stream: int = TRAIN, length: float = 14.0
            ) -> list[tuple[str, np.ndarray]]:
     """``count`` named paths from a seed stream (training and validation never overlap)."""
     rng = np.random.default_rng([stream, seed])
-    kind, pieces = STREAMS[stream]
-    return [(f"{kind}_{seed}_{i}", random_route(rng, length, pieces=pieces))
+    kind, pieces, dense_fraction = STREAMS[stream]
+    return [(f"{kind}_{seed}_{i}", random_route(rng, length, dense_fraction, pieces))
             for i in range(count)]
 
 
-STREAMS: dict[int, tuple[str, Pieces]] = {  # seed stream: route names, how they are made
-    TRAIN: ("train", random_pieces), VALIDATION: ("val", random_pieces),
-    TEST: ("test", random_pieces), REVERSALS: ("reversal", reversal_pieces)}
+# seed stream: route names, how they are made, the share at 0.005 m spacing (else 0.1 m)
+STREAMS: dict[int, tuple[str, Pieces, float]] = {
+    TRAIN: ("train", random_pieces, 0.6), VALIDATION: ("val", random_pieces, 0.6),
+    TEST: ("test", random_pieces, 0.6), REVERSALS: ("reversal", reversal_pieces, 0.6),
+    U_TURNS: ("u_turn", u_turn_pieces, 0.5)}

@@ -98,6 +98,10 @@ def _training_set_flags(p: argparse.ArgumentParser) -> None:
                    help="add N generated routes of back-to-back arcs of opposite curvature at "
                         "0.8-1.5 m radius (app/rl/routes.py reversal_pieces) to the "
                         "training routes; with --paths routes")
+    p.add_argument("--u-turn-routes", type=int, default=0, metavar="N",
+                   help="add N generated serpentines of 180-degree turns at 0.8-1.2 m radius, "
+                        "half of them at 0.1 m spacing (app/rl/routes.py u_turn_pieces), to "
+                        "the training routes; with --paths routes")
     p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
                    metavar="SHARE", help="share of training episodes with an S2-like payload "
                                          "(1.0 x 0.08 x 0.2 m, jittered)")
@@ -170,7 +174,7 @@ def _hidden_dims(text: str) -> tuple[int, ...]:
 # --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
 # starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
-MAX_REVERSAL_ROUTES = 200  # each is a 14 m path the workers hold and search
+MAX_EXTRA_ROUTES = 200  # per training-only stream; each is a 14 m path the workers hold and search
 MAX_ROUTES = 300
 
 
@@ -180,7 +184,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         path_set = {"paths": [("straight_20m", straight(20.0))], "lateral_offset": 0.05,
                     "heading_offset": 0.05}
     else:
-        path_set = {"paths": training_paths(count=args.routes, reversals=args.reversal_routes)}
+        path_set = {"paths": training_paths(count=args.routes, reversals=args.reversal_routes,
+                                            u_turns=args.u_turn_routes)}
     return TrainConfig(
         iterations=args.iterations, seed=args.seed,
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
@@ -210,16 +215,18 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """The flags that choose the training paths and worlds."""
-    if not 0 <= args.reversal_routes <= MAX_REVERSAL_ROUTES:
-        p.error(f"--reversal-routes: must be 0 to {MAX_REVERSAL_ROUTES}")
+    for flag in ("reversal_routes", "u_turn_routes"):
+        if not 0 <= getattr(args, flag) <= MAX_EXTRA_ROUTES:
+            p.error(f"--{flag.replace('_', '-')}: must be 0 to {MAX_EXTRA_ROUTES}")
     if not 1 <= args.routes <= MAX_ROUTES:
         p.error(f"--routes: must be 1 to {MAX_ROUTES}")
     chosen = [flag for flag, value, usual in (("--routes", args.routes, TRAINING_ROUTES),
-                                              ("--reversal-routes", args.reversal_routes, 0))
+                                              ("--reversal-routes", args.reversal_routes, 0),
+                                              ("--u-turn-routes", args.u_turn_routes, 0))
               if value != usual]
     if chosen and args.paths != "routes":
         p.error(f"{chosen[0]}: sets the generated routes (--paths routes)")
-    paths = 2 + args.routes + args.reversal_routes  # and the paper's path, mirrored
+    paths = 2 + args.routes + args.reversal_routes + args.u_turn_routes  # + the paper's, mirrored
     if chosen and paths > args.num_envs:  # (the usual set keeps small test runs possible)
         p.error(f"{chosen[0]}: {paths} training paths for {args.num_envs} worlds (world i "
                 f"follows path i mod {paths}, so some would never be driven); raise --num-envs")
