@@ -81,10 +81,11 @@ def u_turn_pieces(rng: np.random.Generator, length: float) -> list[tuple[float, 
     """(length, curvature) pieces: a lead-in straight, then 180-degree turns at 0.8-1.2 m
     radius with straights of 0.5-2 m between, each turning the other way from the last (a
     serpentine, so the route never runs over itself). Why: on a 0.1 m-spaced path the
-    paper's e_h is measured against a segment about one segment ahead, so on a long arc
-    of radius r it reads a steady +0.1/r rad (0.125 rad at 0.8 m) that the policy must
-    learn to read as "on the arc" and not steer against; a route of :func:`random_pieces`
-    holds a tight 180-degree turn at 0.1 m spacing in few routes (policies/TRAINING_LOG.md)."""
+    paper's e_h takes the heading of the segment after the nearest waypoint, so on an arc
+    of radius r a payload exactly on it reads a sawtooth of 0 to 0.1/r rad (0 to 0.125 at
+    0.8 m, 0.06 on average) that the policy must learn to read as "on the arc", not steer
+    against; the usual routes hold few tight 180-degree turns at 0.1 m spacing, and that is
+    where the paper layout's policies fail (policies/TRAINING_LOG.md)."""
     pieces = [(float(rng.uniform(1.0, 1.5)), 0.0)]
     total, sign = pieces[0][0], 1.0 if rng.random() < 0.5 else -1.0
     while total < length:
