@@ -174,6 +174,7 @@ def _hidden_dims(text: str) -> tuple[int, ...]:
 # --yaw-rate delta: the yaw rates' exploration noise adds up from step to step, so it
 # starts at a quarter of the absolute outputs' (0.05 rad/s per step, not 0.2).
 DELTA_YAW_STD_SCALE = (1.0, 0.25, 1.0, 1.0, 0.25)
+EXTRA_ROUTES = ("reversal_routes", "u_turn_routes")  # the training-only streams' flags
 MAX_EXTRA_ROUTES = 200  # per training-only stream; each is a 14 m path the workers hold and search
 MAX_ROUTES = 300
 
@@ -215,18 +216,17 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """The flags that choose the training paths and worlds."""
-    for flag in ("reversal_routes", "u_turn_routes"):
-        if not 0 <= getattr(args, flag) <= MAX_EXTRA_ROUTES:
-            p.error(f"--{flag.replace('_', '-')}: must be 0 to {MAX_EXTRA_ROUTES}")
+    extra = {f"--{name.replace('_', '-')}": getattr(args, name) for name in EXTRA_ROUTES}
+    for flag, count in extra.items():
+        if not 0 <= count <= MAX_EXTRA_ROUTES:
+            p.error(f"{flag}: must be 0 to {MAX_EXTRA_ROUTES}")
     if not 1 <= args.routes <= MAX_ROUTES:
         p.error(f"--routes: must be 1 to {MAX_ROUTES}")
-    chosen = [flag for flag, value, usual in (("--routes", args.routes, TRAINING_ROUTES),
-                                              ("--reversal-routes", args.reversal_routes, 0),
-                                              ("--u-turn-routes", args.u_turn_routes, 0))
-              if value != usual]
+    chosen = ([] if args.routes == TRAINING_ROUTES else ["--routes"]) + [
+        flag for flag, count in extra.items() if count]
     if chosen and args.paths != "routes":
         p.error(f"{chosen[0]}: sets the generated routes (--paths routes)")
-    paths = 2 + args.routes + args.reversal_routes + args.u_turn_routes  # + the paper's, mirrored
+    paths = 2 + args.routes + sum(extra.values())  # and the paper's path, mirrored
     if chosen and paths > args.num_envs:  # (the usual set keeps small test runs possible)
         p.error(f"{chosen[0]}: {paths} training paths for {args.num_envs} worlds (world i "
                 f"follows path i mod {paths}, so some would never be driven); raise --num-envs")
