@@ -471,34 +471,10 @@ def test_training_validation_and_test_routes_never_overlap():
     assert not set(firsts[TRAIN]) & set(firsts[VALIDATION])
     assert not set(firsts[TEST]) & (set(firsts[TRAIN]) | set(firsts[VALIDATION]))
     val, test = validation_paths(3), validation_paths(3, test=True)
-    assert len(val) == 7 and len(test) == 6
+    assert len(val) == len(test) == 6
     assert all(n.startswith("test_") for n, _ in test)
-    for (_, a), (_, b) in zip(val, test, strict=False):
+    for (_, a), (_, b) in zip(val, test, strict=True):
         assert a.shape != b.shape or not np.allclose(a, b)
-    # The bar's 180-degree turn, both ways and at both spacings, chooses the policy.
-    turns = {n: paths.TrackedPath(p) for n, p in val if "u_turn" in n}
-    assert sorted((round(t.spacing, 3), "_right" in n) for n, t in turns.items()) == [
-        (0.005, False), (0.005, True), (0.1, False), (0.1, True)]
-    for name, t in turns.items():
-        heading = np.unwrap(np.arctan2(*np.diff(t.points, axis=0).T[::-1]))
-        bend = float(heading[-1] - heading[0])
-        assert bend == pytest.approx(-np.pi if "_right" in name else np.pi, abs=0.05)
-
-
-def test_validation_chooses_a_complete_policy_inside_the_u_turn_bar_then_by_score():
-    from app.rl.validate import U_TURN_BAR, selection_key
-
-    def summary(score, turn, completed=24, dropped=0):
-        return {"episodes": 24, "completed": completed, "dropped": dropped, "score": score,
-                "cte_max_u_turn": turn}
-
-    ranked = sorted([summary(0.70, U_TURN_BAR + 0.001), summary(0.90, 0.05),
-                     summary(0.80, U_TURN_BAR), summary(0.50, 0.05, completed=23),
-                     summary(0.60, 0.05, dropped=1, completed=23)], key=selection_key)
-    assert [(s["score"], s["completed"]) for s in ranked] == [
-        (0.80, 24), (0.90, 24), (0.70, 24), (0.50, 23), (0.60, 23)]
-    # A set without turns (kinds, bumps) is ranked by completion and score alone.
-    assert selection_key(summary(0.7, None)) < selection_key(summary(0.8, None))
 
 
 def _reversals(pts: np.ndarray, tighter_than: float) -> int:

@@ -4,8 +4,7 @@ The paths come from the validation seed stream of :mod:`app.rl.routes` (never tr
 never a ``table`` path) plus a 180-degree turn at the drawing tool's 0.8 m radius, each at
 both heights with S1 and S2, no noise; every episode runs through :class:`app.episode.Episode`
 exactly as ``eval`` does. Given a run folder, it validates every ``export_*`` checkpoint
-(and the final one) and names the best (:func:`selection_key`): no drops, every path
-completed, then the 180-degree turns inside the bar (CTE max <= 0.08 m), then the lowest
+(and the final one) and names the best: no drops, every path completed, then the lowest
 mean of CTE RMSE / 0.025 + HE RMSE / 0.05 (the issue's bars).
 
 ``--kinds`` runs a third set instead: kinds of path the route generator does not make at
@@ -34,7 +33,6 @@ from app.rl.routes import TEST, VALIDATION, routes
 from app.task import DISTANCE_LIMITS
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
-U_TURN_BAR = 0.08  # m: the paper layout's CTE max in a 180-degree turn at 0.8 m radius
 
 
 def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead: float = 1.5
@@ -44,21 +42,18 @@ def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead:
 
 
 def validation_paths(count: int = 6, test: bool = False) -> list[tuple[str, np.ndarray]]:
-    """Held-out routes and 180-degree turns at 0.8 m, left and right, dense and 0.1 m
-    spaced (a left turn is the paper node's hard case: its follower formula nears its
-    singularity; and the two directions are not mirror images for the node, so a policy can
-    hold a 0.1 m-spaced turn one way and go wide the other: policies/TRAINING_LOG.md).
+    """Held-out routes and 180-degree turns at 0.8 m: left (dense and sparse) and right (a
+    left turn is the paper node's hard case: its follower formula nears its singularity).
     ``test``: the test set instead, for reported figures: routes of another seed stream,
-    never used to choose a checkpoint, and three of the turns with a longer lead-in (no
-    left sparse one: the test set is kept as it was first reported)."""
+    never used to choose a checkpoint, and the turns with a longer lead-in (right sparse
+    instead of left sparse)."""
     if test:
         return [*routes(count, 0, TEST, length=10.0), ("test_u_turn_0.8m", u_turn(lead=2.0)),
                 ("test_u_turn_0.8m_right_sparse", u_turn(spacing=0.1, left=False, lead=2.0)),
                 ("test_u_turn_0.8m_right", u_turn(left=False, lead=2.0))]
     return [*routes(count, 0, VALIDATION, length=10.0), ("u_turn_0.8m", u_turn()),
             ("u_turn_0.8m_sparse", u_turn(spacing=0.1)),
-            ("u_turn_0.8m_right", u_turn(left=False)),
-            ("u_turn_0.8m_right_sparse", u_turn(spacing=0.1, left=False))]
+            ("u_turn_0.8m_right", u_turn(left=False))]
 
 
 def _drawn(rng: np.random.Generator, corners: int = 7) -> np.ndarray:
@@ -151,12 +146,6 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
     jobs = [(policy, name, pts, pl, h, b) for name, pts, b in cases for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
         everything = pool.map(_run, jobs)
-    return summarise(policy, "bumps" if bumps else "kinds" if kinds else
-                     "test" if test else "validation", everything)
-
-
-def summarise(policy: str, set_name: str, everything: list[dict]) -> dict:
-    """The summary of one policy's episodes (:func:`_run` rows) on one set."""
     results = [r for r in everything if "physics_failed" not in r]
     dense = [r for r in results if r["spacing"] < 0.05]
     sparse = [r for r in results if r["spacing"] >= 0.05]
@@ -172,7 +161,7 @@ def summarise(policy: str, set_name: str, everything: list[dict]) -> dict:
 
     summary = {
         "policy": policy,
-        "set": set_name,
+        "set": "bumps" if bumps else "kinds" if kinds else "test" if test else "validation",
         "episodes": len(everything),
         "dropped": sum(r["dropped"] for r in results),
         "completed": sum(r["completed"] for r in results),
@@ -195,16 +184,6 @@ def summarise(policy: str, set_name: str, everything: list[dict]) -> dict:
                         if known else math.inf)
     summary["results"] = everything
     return summary
-
-
-def selection_key(summary: dict) -> tuple[bool, bool, float]:
-    """How :func:`main` ranks validated policies, lowest first: any episode dropped or not
-    completed; then any 180-degree turn over :data:`U_TURN_BAR` (the score below does not
-    see a turn's maximum, and a policy that goes wide in one turn can still score best);
-    then the score."""
-    ok = summary["dropped"] == 0 and summary["completed"] == summary["episodes"]
-    turn = summary.get("cte_max_u_turn")
-    return (not ok, turn is not None and turn > U_TURN_BAR, summary["score"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,12 +221,13 @@ def main(argv: list[str] | None = None) -> int:
     best = None
     for f in files:
         s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
+        ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
         if args.out:
             with open(args.out, "a") as fh:
                 fh.write(json.dumps(s) + "\n")
-        key = selection_key(s)
+        key = (not ok, s["score"])
         if best is None or key < best[0]:
             best = (key, str(f))
     if best:
