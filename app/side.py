@@ -45,6 +45,13 @@ of 0.1 m spacing e_c does not fall below the distance to the nearest waypoint al
 path (up to 5 cm) when the payload crosses the path, so the cut to e_c does not take the
 estimate to zero and a crossing can be missed; the side is then wrong until the ``FLIP``
 gap opens (24% of the time the payload was over 1 cm off, on one traced 0.1 m route).
+And on an arc of such a path e_h carries the sawtooth's mean of half a segment's angle
+(0.05/r) towards the inside, so both motion models predict the payload moving outwards
+(``heading`` by about 0.006 m/s on the test route's arcs of 2-5 m radius, 0.025 m/s at
+0.8 m): a payload that goes inwards is taken for outside, the policy steers it further in,
+e_c and the estimate grow together and ``FLIP``'s gap never opens (traced in
+policies/TRAINING_LOG.md: wrong 77% of the time the payload was over 1 cm off on that
+route). Allowing for it needs the spacing, which the 17 inputs do not give.
 
 Why ``midpoint``: in a turn the pair crabs (the follower runs inside the ego's circle), so the
 payload's yaw is not the direction it moves in, and ``heading`` drifts by up to 4 cm/s there:
