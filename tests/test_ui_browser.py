@@ -123,8 +123,11 @@ def test_browser_walkthrough(app):
             assert distance_to_polyline(snap.payload_pos[:2], path.points) < 0.05
             assert snap.metrics["geo_cte_rmse"] < 0.05
             assert not snap.dropped
-            look = np.asarray(panel.client.camera.look_at)
-            assert np.hypot(*(look[:2] - app.runner.snapshot.payload_pos[:2])) < 0.3
+            # The UI thread moves the camera on its next pass (later on a busy machine);
+            # the payload stands still meanwhile (the runner's clock is the test's).
+            wait_for(lambda: np.hypot(*(np.asarray(panel.client.camera.look_at)[:2]
+                                        - app.runner.snapshot.payload_pos[:2])) < 0.3,
+                     what="the camera to follow the payload")
             advance_runner(runner, clock, 1.0)  # another second of plots
             rendered(page)
             page.screenshot(path=str(ARTIFACTS / "ui_1_baseline.png"))
