@@ -76,9 +76,12 @@ from app.sim.world import CONTROL_DT
 SCALE = 0.5  # v_fx - v_fy = SCALE * estimate; |estimate| <= e_c < 0.5 m (the episode limit)
 SPEED_GAIN = 0.8  # payload sideways speed / (v_e sin(-e_h)): slopes 0.73-0.87 fitted on runs
 FLIP = 0.06  # m: e_c this much over the predicted offset means the side was wrong
-SIDE_MOTIONS = ("heading", "midpoint")  # the prediction's model of the payload's motion
+SIDE_MOTIONS = ("heading", "midpoint", "blend")  # the prediction's model of the payload's motion
+# rad: ``blend`` moves from midpoint to heading as |yaw_e - yaw_f| (input 14) crosses this
+# range; the pair in a 0.8 m turn holds about 0.69 rad, on an arc of 2 m radius 0.28.
+BLEND_RANGE = (0.45, 0.6)
 # The paper node's inputs this reads (app.task.OBS_NAMES).
-_E_H, _E_C, _V_E, _V_FX, _V_FY, _YAW_EP, _YAW_PF = 1, 2, 3, 5, 6, 8, 9
+_E_H, _E_C, _V_E, _V_FX, _V_FY, _YAW_EP, _YAW_PF, _YAW_EF = 1, 2, 3, 5, 6, 8, 9, 14
 
 
 def _xp(a):
@@ -98,13 +101,19 @@ def sideways_speed(obs, motion: str = "heading"):
     """The payload's predicted speed to the left of the path (m/s) under the last command."""
     xp = _xp(obs)
     e_h, v_e = obs[..., _E_H], obs[..., _V_E]
-    if motion == "heading":
-        return -SPEED_GAIN * v_e * xp.sin(e_h)
-    if motion != "midpoint":
+    if motion not in SIDE_MOTIONS:
         raise ValueError(f"side motion {motion!r}: one of {', '.join(SIDE_MOTIONS)}")
+    heading = -SPEED_GAIN * v_e * xp.sin(e_h)
+    if motion == "heading":
+        return heading
     # yaw_e - desired = (yaw_e - yaw_p) - e_h; yaw_f - desired = -(yaw_p - yaw_f) - e_h
     ego, follower = obs[..., _YAW_EP] - e_h, -obs[..., _YAW_PF] - e_h
-    return 0.5 * v_e * (xp.sin(ego) + xp.sin(follower))
+    midpoint = 0.5 * v_e * (xp.sin(ego) + xp.sin(follower))
+    if motion == "midpoint":
+        return midpoint
+    low, high = BLEND_RANGE
+    tight = xp.clip((xp.abs(obs[..., _YAW_EF]) - low) / (high - low), 0.0, 1.0)
+    return midpoint + tight * (heading - midpoint)
 
 
 def side_estimate(obs, motion: str = "heading"):

@@ -149,7 +149,7 @@ def _speed_side_actor(seed: int = 0):
 
 @pytest.mark.parametrize(("yaw_rate", "motion"),
                          [("absolute", "heading"), ("delta", "heading"),
-                          ("absolute", "midpoint")])
+                          ("absolute", "midpoint"), ("absolute", "blend")])
 def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, yaw_rate,
                                                                     motion):
     """... with the card's side motion, and with ``--yaw-rate delta`` adds the previous w_e,
@@ -294,6 +294,31 @@ def test_the_midpoint_motion_predicts_the_payloads_sideways_speed_through_a_turn
              for m, e in err.items()}  # the most it is off over any 2 s
     assert rms["midpoint"] < 0.01 and rms["midpoint"] < 0.25 * rms["heading"], rms
     assert drift["midpoint"] < 0.03 < drift["heading"], drift
+
+
+def test_the_blend_motion_is_midpoint_in_line_heading_in_tight_turns_and_mirrors():
+    """``blend``: the midpoint model while the robots' yaws are close (gentle arcs, where
+    its prediction is right), the heading model once |yaw_e - yaw_f| (input 14) reaches a
+    tight turn's, linear in between; numpy and torch alike, and odd under the mirror."""
+    from app.side import BLEND_RANGE
+
+    obs = _node_like_inputs(300, seed=5)
+    low, high = BLEND_RANGE
+    obs[:, 14] = np.linspace(-1.0, 1.0, len(obs))
+    blend = sideways_speed(obs, "blend")
+    heading, midpoint = sideways_speed(obs, "heading"), sideways_speed(obs, "midpoint")
+    d = np.abs(obs[:, 14])
+    np.testing.assert_allclose(blend[d <= low], midpoint[d <= low])
+    np.testing.assert_allclose(blend[d >= high], heading[d >= high])
+    mid = (d > low) & (d < high)
+    share = (blend[mid] - midpoint[mid]) / (heading[mid] - midpoint[mid])
+    np.testing.assert_allclose(share, (d[mid] - low) / (high - low))
+    np.testing.assert_allclose(sideways_speed(torch.as_tensor(obs), "blend").numpy(), blend,
+                               atol=1e-12)
+    sign = np.asarray(mirror("paper", "speed_side")["obs_sign"][:17])
+    np.testing.assert_allclose(sideways_speed(obs * sign, "blend"), -blend, atol=1e-12)
+    with pytest.raises(ValueError, match="side motion 'crab'"):
+        sideways_speed(obs, "crab")
 
 
 def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
