@@ -16,6 +16,9 @@ The estimate, :func:`side_estimate`, from the 17 inputs alone:
   heading (``-e_h`` from the path): ``x - SPEED_GAIN v_e sin(e_h) dt``; ``midpoint``, the
   payload's centre moving as the midpoint of the two robots, each along its own heading
   (inputs 9 and 10 give them relative to the payload) at the commanded ego speed;
+  ``blend``, ``midpoint`` while the robots' yaws are close and ``heading`` in a tight turn
+  (|yaw_e - yaw_f|, input 14, from 0.45 to 0.6 rad: a turn of about 1.25 to 0.9 m radius),
+  linear in between;
 * measure: e_c is an upper bound of the true offset (the distance to the nearest waypoint,
   never less than the distance to the path), so a prediction larger than e_c is cut to it;
 * the side is the prediction's: it changes when the predicted offset crosses zero, or when
@@ -62,6 +65,12 @@ of 0.005-0.008 m/s with ``midpoint`` and 0.012-0.031 with ``heading`` (mean over
 A policy trained with it (one seed, policies/TRAINING_LOG.md) went wide on the 0.1 m-spaced
 U-turn far less (CTE max 0.086-0.106 m on validation against 0.15-0.22 with ``heading``),
 but held the payload more yawed in turns; ``heading`` stays the default.
+
+Why ``blend``: replayed open loop (each model's estimate run with its own memory on the
+inputs of recorded episodes), ``midpoint`` cuts the share of time the side is wrong on
+0.1 m-spaced gentle arcs (0.58-0.77 with ``heading`` to 0.08-0.16), but raises it in dense
+0.8 m U-turns with S2 (0.22-0.30 against 0.00-0.11); ``blend`` keeps midpoint's share on
+the arcs (0.07-0.16) and has 0.00-0.03 in those U-turns (policies/TRAINING_LOG.md).
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.

@@ -151,7 +151,8 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--side-motion", choices=SIDE_MOTIONS, default=EnvConfig.side_motion,
                    help="speed_side: how the side estimate predicts the payload's sideways "
                         "motion (app/side.py): along the payload's heading, or as the "
-                        "midpoint of the two robots, each along its own heading")
+                        "midpoint of the two robots, each along its own heading, or blend: "
+                        "midpoint, turning into heading in tight turns")
     p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
                    help="delta: the policy outputs the change of w_e and w_f from the last "
                         "command (added back inside the exported network; with "
