@@ -77,7 +77,11 @@ def test_the_shipped_paper_policy_steers_back_only_with_its_side_memory():
     ctrl, card = _shipped(ROOT / "policies")
     assert card["layout"]["name"] == "paper"
     if card["config"]["env"].get("follower_action") == "speed_side":
-        for offset in (0.1, -0.1):  # the wrong first guess costs about 2 s (known_limits)
+        # The wrong first guess costs about 2 s (known_limits). From 3 cm the wrong guess is
+        # 6 cm off, just under FLIP: a side estimate whose motion model is exact keeps it,
+        # and the pair settles 5 cm off the path for good (the blend and midpoint policies,
+        # policies/TRAINING_LOG.md); the shipped one comes back.
+        for offset in (0.1, -0.1, 0.03, -0.03):
             _steers_back(ctrl, offset, settle=225)
         return
     obs, _ = _inputs_at_offset(0.1)
