@@ -74,8 +74,9 @@ the arcs (0.07-0.16) and has 0.00-0.03 in those U-turns (policies/TRAINING_LOG.m
 Known limit of both (two seeds of blend, one of midpoint, measured): a motion model that is
 right keeps a wrong first guess. Started d off the path, the wrong guess is 2d from the
 truth; the estimate then moves with the payload and keeps that error, which ``FLIP`` (6 cm)
-does not catch when d is under 3 cm, so the policy settles its estimate on the path and the
-payload up to 5.7 cm off it for good. ``heading`` under-predicts the sideways motion of a
+does not catch when d is under 3 cm (from larger starts, the estimate running ahead in the
+return leaves 1-4 cm), so the policy settles its estimate on the path and the payload up to
+5.7 cm off it for good. ``heading`` under-predicts the sideways motion of a
 return (the pair crabs), the estimate stays cut to e_c, and the side flips: the shipped
 ``heading`` policy is back from 3-15 cm starts on either side within 4.6 s.
 
