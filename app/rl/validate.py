@@ -11,8 +11,9 @@ mean of CTE RMSE / 0.025 + HE RMSE / 0.05 (the issue's bars).
 all (:func:`kind_paths`), to see whether a policy tracks what users draw rather than what
 it was trained on. ``--bumps`` runs bumps (:func:`bump_cases`): Table II's straight with
 its single and dual bumps, a bump in the middle of a 0.8 m U-turn, and three skewed bumps
-of different heights along a held-out route. ``baseline`` as a target runs the classical
-baseline on the same set.
+of different heights along a held-out route. ``--starts`` starts the pair off a straight
+path (:mod:`app.rl.starts`). ``baseline`` as a target runs the classical baseline on the
+same set.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from app import paths as P
 from app.paths.generators import figure_eight, lane_change
 from app.paths.smoothing import smooth_polyline
 from app.rl.routes import TEST, VALIDATION, routes
+from app.rl.starts import validate_starts
 from app.task import DISTANCE_LIMITS
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
@@ -203,9 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bumps", action="store_true",
                    help="bumps: Table II's straight (single, dual), a bump in a U-turn, "
                         "skewed bumps along a held-out route")
+    p.add_argument("--starts", action="store_true",
+                   help="starts 3-15 cm to either side of a straight path: when the pair "
+                        "is back on it (app/rl/starts.py)")
     args = p.parse_args(argv)
-    if args.test + args.kinds + args.bumps > 1:
-        p.error("--test, --kinds and --bumps are different sets: give one")
+    if args.test + args.kinds + args.bumps + args.starts > 1:
+        p.error("--test, --kinds, --bumps and --starts are different sets: give one")
     files: list[Path] = []
     for t in map(Path, args.targets):
         if str(t) == "baseline":
@@ -220,8 +225,13 @@ def main(argv: list[str] | None = None) -> int:
             files.append(t)
     best = None
     for f in files:
-        s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
-        ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
+        if args.starts:
+            s = validate_starts(str(f), args.workers)
+            s["score"] = s["final_cte_max"]
+            ok = s["back"] == s["episodes"]
+        else:
+            s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
+            ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
         if args.out:
