@@ -69,8 +69,9 @@ but held the payload more yawed in turns; ``heading`` stays the default.
 Why ``blend``: replayed open loop (each model's estimate run with its own memory on the
 inputs of recorded episodes), ``midpoint`` cuts the share of time the side is wrong on
 0.1 m-spaced gentle arcs (0.58-0.77 with ``heading`` to 0.08-0.16), but raises it in dense
-0.8 m U-turns with S2 (0.22-0.30 against 0.00-0.11); ``blend`` keeps midpoint's share on
-the arcs (0.07-0.16) and has 0.00-0.03 in those U-turns (policies/TRAINING_LOG.md).
+0.8 m U-turns with S2 (0.22-0.30 in three of the four, against 0.00-0.11); ``blend`` keeps
+midpoint's share on the arcs (0.07-0.16) and has 0.00-0.02 in those U-turns
+(policies/TRAINING_LOG.md).
 Known limit of both (two seeds of blend, one of midpoint, measured): a motion model that is
 right keeps a wrong first guess. Started d off the path, the wrong guess is 2d from the
 truth; the estimate then moves with the payload and keeps that error, which ``FLIP`` (6 cm)
