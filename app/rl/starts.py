@@ -17,11 +17,12 @@ from dataclasses import replace
 
 import numpy as np
 
+from app.rl.validate import CASES
+
 OFFSETS = (-0.15, -0.1, -0.05, -0.03, 0.03, 0.05, 0.1, 0.15)  # m, + left of the path
 BACK_CTE = 0.015  # m: "back on the path"
 BACK_BY = 5.0  # s: a start counts as recovered if it is back by then
 SECONDS = 8.0  # s of each episode
-CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
 
 
 def straight_path():
@@ -63,30 +64,41 @@ def start_episode(ctrl, path, offset: float, payload: str, height: str) -> dict:
             break
     cte = np.array(cte)
     off = np.nonzero(cte >= BACK_CTE)[0]
-    back = None if len(off) and off[-1] == len(cte) - 1 else (
-        float((off[-1] + 1) * CONTROL_DT) if len(off) else 0.0)
+    if not len(off):
+        back = 0.0
+    elif off[-1] == len(cte) - 1:
+        back = None  # still off at the end
+    else:
+        back = float((off[-1] + 1) * CONTROL_DT)
     last = cte[-round(1.0 / CONTROL_DT):]
     return {"offset": offset, "payload": payload, "height": height, "ended": ended,
             "back_s": None if ended else back, "final_cte": float(last.mean()),
             "cte_max": float(cte.max())}
 
 
+def _why_not_back(r: dict) -> str:
+    where = f"{r['offset']:+.2f} m {r['payload']} {r['height']}"
+    if r["ended"]:
+        return f"{where}: ended early"
+    if r["back_s"] is None:
+        return f"{where}: {r['final_cte']:.3f} m off at {SECONDS:g} s"
+    return f"{where}: back at {r['back_s']:.1f} s"
+
+
 def validate_starts(policy: str, workers: int = 2, offsets=OFFSETS) -> dict:
     """The summary of ``policy`` over every start: how many are back within BACK_CTE by
-    BACK_BY seconds, the latest return, the largest final offset, and which are not."""
+    BACK_BY seconds, the latest return, the largest final offset (also its ``score``, for
+    validate's choice of the best) and which are not back."""
     jobs = [(policy, d, pl, h) for d in offsets for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
         results = pool.map(run_start, jobs)
     late = [r for r in results if r["back_s"] is None or r["back_s"] > BACK_BY]
     returns = [r["back_s"] for r in results if r["back_s"] is not None]
+    final_max = max(r["final_cte"] for r in results)
     return {
         "policy": policy, "set": "starts", "episodes": len(results),
         "back": len(results) - len(late), "ended": sum(r["ended"] for r in results),
         "back_s_max": max(returns) if len(returns) == len(results) else None,
-        "final_cte_max": max(r["final_cte"] for r in results),
-        "not_back": [f"{r['offset']:+.2f} m {r['payload']} {r['height']}: "
-                     + ("ended early" if r["ended"] else f"{r['final_cte']:.3f} m off at "
-                        f"{SECONDS:g} s" if r["back_s"] is None else
-                        f"back at {r['back_s']:.1f} s") for r in late],
-        "results": results,
+        "final_cte_max": final_max, "not_back": [_why_not_back(r) for r in late],
+        "score": final_max, "results": results,
     }

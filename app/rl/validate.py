@@ -31,7 +31,6 @@ from app import paths as P
 from app.paths.generators import figure_eight, lane_change
 from app.paths.smoothing import smooth_polyline
 from app.rl.routes import TEST, VALIDATION, routes
-from app.rl.starts import validate_starts
 from app.task import DISTANCE_LIMITS
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
@@ -226,8 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     best = None
     for f in files:
         if args.starts:
+            from app.rl.starts import validate_starts  # it imports this module's CASES
+
             s = validate_starts(str(f), args.workers)
-            s["score"] = s["final_cte_max"]
             ok = s["back"] == s["episodes"]
         else:
             s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
