@@ -98,6 +98,14 @@ SIDE_MOTIONS = ("heading", "midpoint", "blend")  # the prediction's model of the
 # rad: ``blend`` moves from midpoint to heading as |yaw_e - yaw_f| (input 14) crosses this
 # range; the pair in a 0.8 m turn holds about 0.69 rad, on an arc of 2 m radius 0.28.
 BLEND_RANGE = (0.45, 0.6)
+# How the first step's guess of the side is held (:func:`side_state`): ``guess``, like any
+# later estimate; ``probation``, carried in a band of its own (|memory| >= ``BAND``) and
+# flipped once e_c exceeds twice the estimate by ``PROBATION_FLIP``, until e_c is under
+# ``CONFIRM``.
+SIDE_STARTS = ("guess", "probation")
+BAND = 0.5  # m, above any estimate (|estimate| <= e_c < 0.5 m, the episode limit)
+PROBATION_FLIP = 0.01  # m: on probation e_c over twice the estimate plus this flips the side
+CONFIRM = 0.007  # m: e_c under this ends the probation (a wrong side is then < 1.4 cm off)
 # The paper node's inputs this reads (app.task.OBS_NAMES).
 _E_H, _E_C, _V_E, _V_FX, _V_FY, _YAW_EP, _YAW_PF, _YAW_EF = 1, 2, 3, 5, 6, 8, 9, 14
 
@@ -111,7 +119,8 @@ def _xp(a):
 
 
 def remembered(obs):
-    """Last step's estimate, read back from the node's previous (v_fx, v_fy)."""
+    """Last step's memory, read back from the node's previous (v_fx, v_fy): the estimate,
+    or with ``--side-start probation`` a guess on probation, ``BAND`` further from zero."""
     return (obs[..., _V_FX] - obs[..., _V_FY]) / SCALE
 
 
@@ -134,19 +143,54 @@ def sideways_speed(obs, motion: str = "heading"):
     return midpoint + tight * (heading - midpoint)
 
 
-def side_estimate(obs, motion: str = "heading"):
+def side_estimate(obs, motion: str = "heading", start: str = "guess"):
     """The signed cross-track estimate (m, + left of the path) from the node's 17 inputs."""
+    return side_state(obs, motion, start)[0]
+
+
+def side_state(obs, motion: str = "heading", start: str = "guess"):
+    """(estimate, memory): the signed cross-track estimate and what to carry in
+    v_fx - v_fy (``SCALE`` times it) for the next step.
+
+    With ``start="guess"`` the memory is the estimate. With ``"probation"`` the first
+    step's guess, and the estimates that follow it, are carried ``BAND`` further from zero
+    (the side is the sign) until e_c is under ``CONFIRM``. Meanwhile the side also flips
+    when e_c exceeds twice the estimate by ``PROBATION_FLIP``.
+
+    Why: with a motion model that is right, a wrong guess from d off the path stays 2d from
+    the truth. The policy then settles the estimate on the path and the payload 2d off it:
+    a gap under ``FLIP`` when d < 3 cm (policies/TRAINING_LOG.md). A wrong side has
+    e_c = d + D while the estimate is d - D after moving D towards the path, so on
+    probation it flips once D > (d + 1 cm) / 3, before the estimate reaches zero. A right
+    side has e_c at the estimate, less the model's error. The test is on the ratio, not on
+    a fixed gap, because the model's error grows with the distance returned: replayed
+    policies that reverse hard (commanded v_e from +0.5 to -0.2 m/s in three steps) ran
+    their estimate 1.4 cm ahead of a payload still 5 cm off. A fixed 1.5 cm gap flipped
+    them there; a pull of the estimate towards e_c stopped that but held a slow
+    controller's wrong side (the reactive one went 13 cm the wrong way from 2 cm right).
+    A guess is confirmed only where a wrong side is under 1.4 cm off.
+    """
+    if start not in SIDE_STARTS:
+        raise ValueError(f"side start {start!r}: one of {', '.join(SIDE_STARTS)}")
     xp = _xp(obs)
     z, e_h = obs[..., _E_C], obs[..., _E_H]
-    prev = remembered(obs)
+    raw = remembered(obs)
+    band_from = BAND if start == "probation" else float("inf")  # guess: no band
+    on_probation = xp.abs(raw) >= band_from
+    prev = xp.where(on_probation, raw - xp.where(raw >= 0, BAND, -BAND), raw)
     moved = prev + CONTROL_DT * sideways_speed(obs, motion)
     size = xp.abs(moved)
     left = moved >= 0
-    flip = z - size > FLIP
+    flip = (z - size > FLIP) | (on_probation & (z > 2 * size + PROBATION_FLIP))
     size = xp.where((size > z) | flip, z, size)
     estimate = xp.where(left != flip, size, -size)
-    first = xp.where(e_h < 0, -z, z)  # no side known yet: an odd guess keeps the mirror
-    return xp.where(prev == 0, first, estimate)
+    first = raw == 0  # the node's previous action is all zeros: no side known yet
+    estimate = xp.where(first, xp.where(e_h < 0, -z, z), estimate)  # odd: keeps the mirror
+    if start == "guess":
+        return estimate, estimate
+    held = xp.clip(estimate, -0.999 * BAND, 0.999 * BAND)  # stays out of the band
+    band = xp.where(estimate >= 0, BAND, -BAND)
+    return estimate, xp.where((on_probation | first) & (z >= CONFIRM), held + band, held)
 
 
 def split(half, estimate, limit: float):

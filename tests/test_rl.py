@@ -312,6 +312,7 @@ def test_train_flag_errors_are_one_line(monkeypatch, capsys):
                         ("--speed-cap", "0.05"),
                         ("--speed-cap", "nan"), ("--speed-cap", "0.3 --reward paper"),
                         ("--side-motion", "midpoint"), ("--side-motion", "sideways"),
+                        ("--side-start", "probation"), ("--side-start", "trust"),
                         ("--std-anneal-end", "0"), ("--std-anneal-end", "nan"),
                         ("--std-anneal-end", "0.75"), ("--closing-scale", "0.5"),
                         ("--closing-scale", "0"), ("--closing-scale", "0.01 --reward paper")):

@@ -21,7 +21,17 @@ from app.layouts import actor_normalisation, mirror
 from app.rl.env import EnvConfig, VecPathEnv
 from app.rl.routes import VALIDATION, routes
 from app.rl.train import PPOConfig, RslVecEnv, TrainConfig, build_algorithm
-from app.side import SCALE, SIDE_MOTIONS, remembered, side_estimate, sideways_speed, split
+from app.side import (
+    BAND,
+    CONFIRM,
+    SCALE,
+    SIDE_MOTIONS,
+    remembered,
+    side_estimate,
+    side_state,
+    sideways_speed,
+    split,
+)
 from app.sim.world import CONTROL_DT, World
 from app.task import (
     ACTION_LIMITS,
@@ -147,23 +157,28 @@ def _speed_side_actor(seed: int = 0):
     return alg
 
 
-@pytest.mark.parametrize(("yaw_rate", "motion"),
-                         [("absolute", "heading"), ("delta", "heading"),
-                          ("absolute", "midpoint"), ("absolute", "blend")])
+@pytest.mark.parametrize(("yaw_rate", "motion", "start"),
+                         [("absolute", "heading", "guess"), ("delta", "heading", "guess"),
+                          ("absolute", "midpoint", "guess"), ("absolute", "blend", "guess"),
+                          ("absolute", "blend", "probation")])
 def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, yaw_rate,
-                                                                    motion):
-    """... with the card's side motion, and with ``--yaw-rate delta`` adds the previous w_e,
-    w_f (inputs 4 and 7) to the network's, as training's action map does
+                                                                    motion, start):
+    """... with the card's side motion and side start (what it writes back is the memory:
+    on probation, the estimate moved into its band), and with ``--yaw-rate delta`` adds the
+    previous w_e, w_f (inputs 4 and 7) to the network's, as training's action map does
     (task.yaw_rates_from_delta)."""
     import json
 
     from app.rl.policy_export import export
 
     alg = _speed_side_actor()
-    export(alg, tmp_path, "paper", "speed_side", yaw_rate, motion)
-    assert json.loads((tmp_path / "layout.json").read_text())["side_motion"] == motion
+    export(alg, tmp_path, "paper", "speed_side", yaw_rate, motion, start)
+    card = json.loads((tmp_path / "layout.json").read_text())
+    assert (card["side_motion"], card["side_start"]) == (motion, start)
     obs = _node_like_inputs(64, seed=3)
-    est = side_estimate(obs, motion)
+    est, memory = side_state(obs, motion, start)
+    if start == "probation":  # the inputs hold guesses on probation, and some stay on it
+        assert np.any(np.abs(remembered(obs)) >= BAND) and np.any(np.abs(memory) >= BAND)
     # The two motions differ on these inputs, by more than the export's float32 error below.
     assert np.abs(sideways_speed(obs, "heading") - sideways_speed(obs, "midpoint")).max() > 0.01
     other = "midpoint" if motion == "heading" else "heading"
@@ -177,14 +192,14 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
         raw = yaw_rates_from_delta(raw, obs)
         moved = raw[:, [1, 4]] - obs[:, [4, 7]]  # the added yaw rates are the inputs'
         assert np.abs(obs[:, [4, 7]]).mean() > 0.05 and np.abs(moved).mean() > 0.0
-    expected = node_action_from_follower_speed(raw, obs, est)
+    expected = node_action_from_follower_speed(raw, obs, memory)
     sess = ort.InferenceSession(str(tmp_path / "policy.onnx"))
     assert [i.shape for i in sess.get_inputs()] == [[1, 17]]  # the node's input, unchanged
     onnx_out = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
                                for row in obs])
     # (float32 in the export, float64 here: a random network's outputs differ by 1e-4.)
     np.testing.assert_allclose(onnx_out, expected, atol=3e-4)
-    np.testing.assert_allclose((onnx_out[:, 2] - onnx_out[:, 3]) / SCALE, est, atol=2e-6)
+    np.testing.assert_allclose((onnx_out[:, 2] - onnx_out[:, 3]) / SCALE, memory, atol=2e-6)
     jit = torch.jit.load(str(tmp_path / "policy.pt"))
     with torch.no_grad():
         np.testing.assert_allclose(jit(torch.as_tensor(obs, dtype=torch.float32)).numpy(),
@@ -196,7 +211,7 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
     m = mirror("paper", "speed_side")
     mirrored = obs * np.array(m["obs_sign"][:17])
     mirrored[:, [5, 6]] = obs[:, [6, 5]]
-    np.testing.assert_allclose(side_estimate(mirrored, motion), -est, atol=1e-12)
+    np.testing.assert_allclose(side_estimate(mirrored, motion, start), -est, atol=1e-12)
     out_m = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
                             for row in mirrored])
     np.testing.assert_allclose(out_m[:, [0, 1, 4]], onnx_out[:, [0, 1, 4]] * [1, -1, -1],
@@ -322,9 +337,9 @@ def test_the_blend_motion_is_midpoint_in_line_heading_in_tight_turns_and_mirrors
 
 
 def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
-    """``train --side-motion midpoint``: the card says so, the exported network predicts
-    with it, exporting the checkpoint again keeps it, and resuming it as ``heading`` is
-    refused in one line."""
+    """``train --side-motion midpoint --side-start probation``: the card says so, the
+    exported network predicts and carries its memory with them, exporting the checkpoint
+    again keeps them, and resuming it as ``heading`` is refused in one line."""
     import json
     import subprocess
     import sys
@@ -334,23 +349,128 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     base = [sys.executable, "-m", "app", "train", "--iterations", "1", "--num-envs", "2",
             "--workers", "1", "--layout", "paper", "--follower-action", "speed_side",
             "--hidden-dims", "16,16", "--no-progress"]
-    run = subprocess.run([*base, "--side-motion", "midpoint", "--log-dir", str(tmp_path / "r")],
+    run = subprocess.run([*base, "--side-motion", "midpoint", "--side-start", "probation",
+                          "--log-dir", str(tmp_path / "r")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert json.loads((tmp_path / "r" / "layout.json").read_text())["side_motion"] == "midpoint"
+    card = json.loads((tmp_path / "r" / "layout.json").read_text())
+    assert (card["side_motion"], card["side_start"]) == ("midpoint", "probation")
     obs = _node_like_inputs(32, seed=5)
     sess = ort.InferenceSession(str(tmp_path / "r" / "policy.onnx"))
     out = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
                           for row in obs])
     np.testing.assert_allclose((out[:, 2] - out[:, 3]) / SCALE,
-                               side_estimate(obs, "midpoint"), atol=2e-6)
+                               side_state(obs, "midpoint", "probation")[1], atol=2e-6)
     again = subprocess.run([sys.executable, "-m", "app.rl.policy_export",
                             str(tmp_path / "r" / "final.pt"), "--out", str(tmp_path / "a")],
                            cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert json.loads((tmp_path / "a" / "layout.json").read_text())["side_motion"] == "midpoint"
+    card = json.loads((tmp_path / "a" / "layout.json").read_text())
+    assert (card["side_motion"], card["side_start"]) == ("midpoint", "probation")
     resume = subprocess.run([*base, "--resume", str(tmp_path / "r" / "final.pt"),
                              "--log-dir", str(tmp_path / "b")],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert resume.returncode == 2 and "side_motion" in resume.stderr
     assert len(resume.stderr.strip().splitlines()) == 1, resume.stderr
+
+
+def test_a_guess_on_probation_is_carried_in_its_band_until_the_payload_is_near_the_path():
+    """``side_start="probation"``: the first step's guess, and the estimates after it, are
+    written BAND further from zero (numpy and torch alike, odd under the mirror, through the
+    node's clip) until e_c is under CONFIRM; read back, the band comes off; on probation
+    the side flips once e_c exceeds twice the estimate by PROBATION_FLIP; off it, the
+    estimate is ``guess``'s."""
+    from app.side import FLIP, PROBATION_FLIP
+
+    obs = _node_like_inputs(600, seed=7)
+    obs[:, 2] = np.random.default_rng(8).uniform(0.0, 0.2, len(obs))
+    obs[::4, 2] *= 0.06  # near the path: some of these end a probation
+    rows = slice(100, 300)  # last step's guess on probation, within e_c of this step's
+    prev = obs[rows, 2] * np.random.default_rng(10).uniform(-1.0, 1.0, 200)
+    carried = SCALE * (prev + np.where(prev >= 0, BAND, -BAND))
+    obs[rows, 5], obs[rows, 6] = obs[rows, 5] + 0.5 * carried, obs[rows, 5] - 0.5 * carried
+    est, memory = side_state(obs, "blend", "probation")
+    np.testing.assert_allclose([t.numpy() for t in side_state(torch.as_tensor(obs), "blend",
+                                                              "probation")],
+                               [est, memory], atol=1e-12)
+    raw, z = remembered(obs), obs[:, 2]
+    first, on = raw == 0, np.abs(raw) >= BAND
+    assert first.sum() > 20 and on.sum() > 100 and (~first & ~on).sum() > 60
+    assert np.all(np.abs(est) <= z + 1e-12)
+    held = (first | on) & (z >= CONFIRM)
+    assert held.sum() > 20 and (~held & (first | on)).sum() > 5  # both outcomes occur
+    np.testing.assert_allclose(memory[held], est[held] + np.where(est[held] >= 0, BAND, -BAND))
+    np.testing.assert_allclose(memory[~held], est[~held])
+    # Off probation (and not a first step) it is the plain estimate.
+    plain = ~first & ~on
+    np.testing.assert_allclose(est[plain], side_estimate(obs[plain], "blend"))
+    # On probation the band is taken off before predicting: the guess that one reads back.
+    unbanded = obs[on].copy()
+    unbanded[:, 5] -= 0.5 * SCALE * np.where(raw[on] >= 0, BAND, -BAND)
+    unbanded[:, 6] += 0.5 * SCALE * np.where(raw[on] >= 0, BAND, -BAND)
+    moved = remembered(unbanded) + CONTROL_DT * sideways_speed(unbanded, "blend")
+    kept = ((np.abs(moved) <= z[on]) & (z[on] <= 2 * np.abs(moved) + PROBATION_FLIP)
+            & (z[on] - np.abs(moved) <= FLIP))
+    assert kept.sum() > 10 and (~kept).sum() > 10
+    np.testing.assert_allclose(est[on][kept], moved[kept], atol=1e-12)
+    flipped = (z[on] > 2 * np.abs(moved) + PROBATION_FLIP) & (z[on] - np.abs(moved) <= FLIP)
+    assert flipped.sum() > 5  # a gap that plain estimates keep flips on probation
+    np.testing.assert_allclose(est[on][flipped], -np.sign(moved[flipped]) * z[on][flipped])
+    # Mirror: estimate and memory both change sign.
+    m = np.asarray(mirror("paper", "speed_side")["obs_sign"][:17])
+    mirrored = obs * m
+    mirrored[:, [5, 6]] = obs[:, [6, 5]]
+    est_m, memory_m = side_state(mirrored, "blend", "probation")
+    np.testing.assert_allclose(est_m, -est, atol=1e-12)
+    np.testing.assert_allclose(memory_m[est != 0], -memory[est != 0], atol=1e-12)
+    # The node's clip leaves the band alone, and v_fx + v_fy is the follower's.
+    half = np.random.default_rng(9).uniform(-0.3, 0.3, len(obs))
+    v_fx, v_fy = split(half, memory, float(ACTION_LIMITS[2]))
+    after = np.zeros_like(obs)
+    after[:, PREV_ACTION] = sanitize_action(
+        np.stack([0 * half, 0 * half, v_fx, v_fy, 0 * half], axis=1))
+    np.testing.assert_allclose(remembered(after), memory, atol=1e-12)
+    np.testing.assert_allclose(v_fx + v_fy, 2 * half, atol=1e-12)
+    with pytest.raises(ValueError, match="side start 'trust'"):
+        side_state(obs, "blend", "trust")
+
+
+class _CarryingController(_SideController):
+    """The reactive controller steering on the estimate, carrying ``side_state``'s memory
+    from step to step as the node would in v_fx - v_fy."""
+
+    def __init__(self, start: str) -> None:
+        super().__init__("estimate")
+        self.start = start
+
+    def act(self, inp):
+        obs = np.array(inp.obs, dtype=float)
+        obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
+        est, memory = side_state(obs, "blend", self.start)
+        self.carried = float(memory)
+        return reactive_action(np.asarray(inp.obs, dtype=float), self.config, float(est))
+
+
+@pytest.mark.parametrize("offset", [-0.02, -0.03])
+def test_a_wrong_first_guess_is_kept_2d_off_unless_it_is_on_probation(offset):
+    """Real physics: started d right of a straight path, aligned with it, the first step
+    guesses left (wrong). The ``blend`` motion predicts the return right, so with ``guess``
+    the estimate keeps its 2d error and the controller settles the payload about 2d off
+    the path (the gap stays under FLIP); on probation the gap flips the side early and the
+    payload comes back onto the path."""
+    path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
+    final = {}
+    for start in ("guess", "probation"):
+        ctrl = _CarryingController(start)
+        config = replace(sim_config_for(path, "S1", "mid", 0), start=(0.6, offset, 0.0))
+        episode = Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path))
+        cte = []
+        for _ in range(400):  # 8 s
+            step = episode.step()
+            assert not step.done
+            cte.append(abs(step.result.geo_cte[0]))
+        final[start] = float(np.mean(cte[-50:]))
+        if start == "probation":
+            assert max(cte) < -offset + 0.03  # a short detour before the flip
+    assert final["guess"] > 1.5 * abs(offset), final
+    assert final["probation"] < 0.005, final

@@ -32,7 +32,7 @@ from app.layouts import CRITIC, actor_dim, layout
 from app.model import dimensions as D
 from app.rl.routes import REVERSALS, TRAIN, U_TURNS, routes
 from app.rl.workers import WorkerPool
-from app.side import side_estimate
+from app.side import side_state
 from app.sim.batch import planar_poses_of, step_worlds
 from app.sim.lowlevel import FirmwareBatch
 from app.sim.world import CONTROL_DT, SimConfig, World
@@ -126,6 +126,9 @@ class EnvConfig:
     # speed_side only: how the side estimate predicts the payload's sideways motion
     # (app/side.py SIDE_MOTIONS; exported with the network).
     side_motion: str = "heading"
+    # speed_side only: how the first step's guess of the side is held (app/side.py
+    # SIDE_STARTS; exported with the network).
+    side_start: str = "guess"
     paths: list[tuple[str, np.ndarray]] = field(default_factory=training_paths)
 
 
@@ -271,8 +274,9 @@ class WorldBatch:
                                        exact=PREV_ACTION)
         if self.config.follower_action != "speed_side":
             return xp.copy(self.given), xp.copy(self.critic_obs)
-        self.side = side_estimate(self.given, self.config.side_motion)
-        return (xp.concatenate([self.given, self.side[:, None]], axis=1),
+        estimate, self.side = side_state(self.given, self.config.side_motion,
+                                         self.config.side_start)
+        return (xp.concatenate([self.given, estimate[:, None]], axis=1),
                 xp.copy(self.critic_obs))
 
     def _actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

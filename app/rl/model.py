@@ -15,7 +15,7 @@ import torch
 from rsl_rl.models import MLPModel
 from torch import nn
 
-from app.side import side_estimate, split
+from app.side import side_state, split
 from app.task import ACTION_LIMITS
 
 
@@ -119,12 +119,12 @@ class FollowerSideHead(FollowerSpeedHead):
     scripted, for TorchScript (app/side.py serves numpy and torch alike)."""
 
     def __init__(self, policy: torch.nn.Module, yaw_rate: str = "absolute",
-                 side_motion: str = "heading") -> None:
+                 side_motion: str = "heading", side_start: str = "guess") -> None:
         super().__init__(policy, yaw_rate)
-        self.side_motion = side_motion
+        self.side_motion, self.side_start = side_motion, side_start
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        estimate = side_estimate(obs, self.side_motion)
+        estimate, memory = side_state(obs, self.side_motion, self.side_start)
         a = self._clipped(self.policy(torch.cat([obs, estimate[:, None]], dim=1)), obs)
-        v_fx, v_fy = split(self._half(a, obs), estimate, float(ACTION_LIMITS[2]))
+        v_fx, v_fy = split(self._half(a, obs), memory, float(ACTION_LIMITS[2]))
         return torch.stack([a[:, 0], a[:, 1], v_fx, v_fy, a[:, 4]], dim=1)

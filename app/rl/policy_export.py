@@ -19,7 +19,8 @@ from app.rl.model import FollowerSideHead, FollowerSpeedHead, MirrorSymmetric
 
 
 def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative",
-           yaw_rate: str = "absolute", side_motion: str = "heading") -> None:
+           yaw_rate: str = "absolute", side_motion: str = "heading",
+           side_start: str = "guess") -> None:
     """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
     ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
     import contextlib
@@ -37,8 +38,8 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
         jit_model = FollowerSpeedHead(jit_model, yaw_rate)
         onnx_model = FollowerSpeedHead(onnx_model, yaw_rate)
     if follower_action == "speed_side":
-        onnx_model = FollowerSideHead(onnx_model, yaw_rate, side_motion)
-        jit = torch.jit.trace(FollowerSideHead(jit_model, yaw_rate, side_motion),
+        onnx_model = FollowerSideHead(onnx_model, yaw_rate, side_motion, side_start)
+        jit = torch.jit.trace(FollowerSideHead(jit_model, yaw_rate, side_motion, side_start),
                               torch.zeros(2, n))
     else:
         jit = torch.jit.script(jit_model)
@@ -54,7 +55,8 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
     onnx.checker.check_model(str(onnx_path))
     card = {**layout(layout_name).card(), "follower_action": follower_action,
             "yaw_rate": yaw_rate,
-            **({"side_motion": side_motion} if follower_action == "speed_side" else {}),
+            **({"side_motion": side_motion, "side_start": side_start}
+               if follower_action == "speed_side" else {}),
             "mirror_symmetric": isinstance(getattr(policy, "mlp", None), MirrorSymmetric)}
     (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
@@ -83,6 +85,7 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
     config.env.follower_action = c["env"].get("follower_action", "relative")
     config.env.yaw_rate = c["env"].get("yaw_rate", "absolute")
     config.env.side_motion = c["env"].get("side_motion", "heading")
+    config.env.side_start = c["env"].get("side_start", "guess")
     config.ppo.symmetric = c["ppo"].get("symmetric", False)
     for key in ("hidden_dims", "activation", "init_std", "output_bias"):
         if key in c["ppo"]:
@@ -94,7 +97,7 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
         alg = build_algorithm(RslVecEnv(env, config.env.time_limit), config)
         alg.load(saved, None, True)
         export(alg, out_dir, config.env.layout, config.env.follower_action,
-               config.env.yaw_rate, config.env.side_motion)
+               config.env.yaw_rate, config.env.side_motion, config.env.side_start)
     finally:
         env.close()
     return c

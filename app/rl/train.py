@@ -283,7 +283,8 @@ def resume_mismatch(resume: Path, config: TrainConfig) -> str | None:
         return f"{resume} is not a training checkpoint ({type(exc).__name__})"
     for part, key, default in (("env", "layout", None), ("env", "follower_action", "relative"),
                                ("env", "yaw_rate", "absolute"),
-                               ("env", "side_motion", "heading"), ("ppo", "symmetric", False),
+                               ("env", "side_motion", "heading"), ("env", "side_start", "guess"),
+                               ("ppo", "symmetric", False),
                                ("ppo", "hidden_dims", (512, 256, 128))):
         was = saved.get(part, {}).get(key, default)
         now = getattr(getattr(config, part), key)
@@ -324,7 +325,7 @@ def train(config: TrainConfig, log_dir: Path, resume: Path | None = None,
         final = log_dir / "final.pt"
         save_checkpoint(alg, last_it, final, config, std_progress)
         export(alg, log_dir, config.env.layout, config.env.follower_action,
-               config.env.yaw_rate, config.env.side_motion)
+               config.env.yaw_rate, config.env.side_motion, config.env.side_start)
     steps_per_it = config.ppo.num_steps_per_env * config.env.num_envs
     wall, done_its = time.time() - start, last_it - start_it + 1
     summary = {"iterations": done_its, "last_iteration": last_it,
@@ -375,7 +376,7 @@ def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_di
                 save_checkpoint(alg, it, log_dir / f"model_{it}.pt", config, progress)
                 export(alg, log_dir / f"export_{it}", config.env.layout,
                        config.env.follower_action, config.env.yaw_rate,
-                       config.env.side_motion)
+                       config.env.side_motion, config.env.side_start)
             last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
                 return last_it, "max_minutes", progress

@@ -16,7 +16,7 @@ from app.rl import train as T
 from app.rl.env import TRAINING_ROUTES, EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
-from app.side import SIDE_MOTIONS
+from app.side import SIDE_MOTIONS, SIDE_STARTS
 from app.task import (
     CLOSING_SCALE_RANGE,
     FAILURE_PENALTY_RANGE,
@@ -153,6 +153,10 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
                         "motion (app/side.py): along the payload's heading, or as the "
                         "midpoint of the two robots, each along its own heading, or blend: "
                         "midpoint, turning into heading in tight turns")
+    p.add_argument("--side-start", choices=SIDE_STARTS, default=EnvConfig.side_start,
+                   help="speed_side: how the first step's guess of the side is held "
+                        "(app/side.py): like any estimate, or on probation (flipped at a "
+                        "1.5 cm gap) until the payload is within 1 cm of the path")
     p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
                    help="delta: the policy outputs the change of w_e and w_f from the last "
                         "command (added back inside the exported network; with "
@@ -197,7 +201,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
-                      side_motion=args.side_motion,
+                      side_motion=args.side_motion, side_start=args.side_start,
                       **path_set),
         ppo=PPOConfig(learning_rate=args.learning_rate, schedule=args.schedule,
                       entropy_coef=args.entropy, save_interval=args.save_interval,
@@ -250,6 +254,9 @@ def main(argv: list[str]) -> int:
     if args.yaw_rate == "delta" and args.follower_action not in ("speed", "speed_side"):
         p.error("--yaw-rate delta: with --follower-action speed or speed_side (its head adds "
                 "the previous yaw rates back inside the exported network)")
+    if args.side_start != EnvConfig.side_start and args.follower_action != "speed_side":
+        p.error(f"--side-start {args.side_start}: with --follower-action speed_side (the "
+                "guess it holds is that action's)")
     if args.side_motion != EnvConfig.side_motion and args.follower_action != "speed_side":
         p.error(f"--side-motion {args.side_motion}: with --follower-action speed_side (the "
                 "estimate it predicts is that action's)")
