@@ -80,6 +80,10 @@ return leaves 1-4 cm), so the policy settles its estimate on the path and the pa
 5.7 cm off it for good. ``heading`` under-predicts the sideways motion of a
 return (the pair crabs), the estimate stays cut to e_c, and the side flips: the shipped
 ``heading`` policy is back from 3-15 cm starts on either side within 4.6 s.
+``start="probation"`` (:func:`side_state`) catches the wrong guess: the two blend policies
+trained with it are back from 29-32 of those 32 starts by 5 s and from all by 8 s, but
+track worse on paths of 0.1 m spacing and in the U-turns, where probation never runs
+(policies/TRAINING_LOG.md), so ``guess`` stays the default.
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
