@@ -81,7 +81,7 @@ return leaves 1-4 cm), so the policy settles its estimate on the path and the pa
 return (the pair crabs), the estimate stays cut to e_c, and the side flips: the shipped
 ``heading`` policy is back from 3-15 cm starts on either side within 4.6 s.
 ``start="probation"`` (:func:`side_state`) catches the wrong guess: the two blend policies
-trained with it are back from 29-32 of those 32 starts by 5 s and from all by 8 s, but
+trained with it are back from 29-32 of those 32 starts by 5 s (the blend ones: 16-23), but
 track worse on paths of 0.1 m spacing and in the U-turns, where probation never runs
 (policies/TRAINING_LOG.md), so ``guess`` stays the default.
 
