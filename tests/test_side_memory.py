@@ -222,13 +222,14 @@ def test_the_export_computes_the_estimate_itself_and_writes_it_back(tmp_path, ya
 
 class _SideController(Controller):
     """The reactive controller (the 17 inputs only) steering on a side of the path: the true
-    one (``truth``), the estimate carried from step to step as the node would carry it in
-    v_fx - v_fy, or none (the unsigned e_c)."""
+    one (``truth``), the estimate (``side_state`` with ``motion`` and ``start``, its memory
+    carried from step to step as the node would carry it in v_fx - v_fy), or none (the
+    unsigned e_c)."""
 
     name = "reactive-side"
 
-    def __init__(self, mode: str) -> None:
-        self.mode, self.config = mode, ReactiveConfig()
+    def __init__(self, mode: str, motion: str = "heading", start: str = "guess") -> None:
+        self.mode, self.motion, self.start, self.config = mode, motion, start, ReactiveConfig()
         self.right: list[bool] = []
 
     def reset(self) -> None:
@@ -239,7 +240,8 @@ class _SideController(Controller):
         side = {"truth": truth, "none": None}.get(self.mode)
         if self.mode == "estimate":
             obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
-            side = self.carried = float(side_estimate(obs))
+            estimate, memory = side_state(obs, self.motion, self.start)
+            side, self.carried = float(estimate), float(memory)
             if abs(truth) > 0.01:
                 self.right.append(np.sign(side) == np.sign(truth))
         return reactive_action(np.asarray(inp.obs, dtype=float), self.config, side)
@@ -435,22 +437,6 @@ def test_a_guess_on_probation_is_carried_in_its_band_until_the_payload_is_near_t
         side_state(obs, "blend", "trust")
 
 
-class _CarryingController(_SideController):
-    """The reactive controller steering on the estimate, carrying ``side_state``'s memory
-    from step to step as the node would in v_fx - v_fy."""
-
-    def __init__(self, start: str) -> None:
-        super().__init__("estimate")
-        self.start = start
-
-    def act(self, inp):
-        obs = np.array(inp.obs, dtype=float)
-        obs[5], obs[6] = 0.5 * SCALE * self.carried, -0.5 * SCALE * self.carried
-        est, memory = side_state(obs, "blend", self.start)
-        self.carried = float(memory)
-        return reactive_action(np.asarray(inp.obs, dtype=float), self.config, float(est))
-
-
 @pytest.mark.parametrize("offset", [-0.02, -0.03])
 def test_a_wrong_first_guess_is_kept_2d_off_unless_it_is_on_probation(offset):
     """Real physics: started d right of a straight path, aligned with it, the first step
@@ -461,7 +447,7 @@ def test_a_wrong_first_guess_is_kept_2d_off_unless_it_is_on_probation(offset):
     path = P.TrackedPath(P.straight(8.0, 0.005), "straight")
     final = {}
     for start in ("guess", "probation"):
-        ctrl = _CarryingController(start)
+        ctrl = _SideController("estimate", "blend", start)
         config = replace(sim_config_for(path, "S1", "mid", 0), start=(0.6, offset, 0.0))
         episode = Episode(World(config), path, ctrl, TaskConfig.for_evaluation(path))
         cte = []

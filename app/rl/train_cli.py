@@ -155,8 +155,8 @@ def _task_flags(p: argparse.ArgumentParser) -> None:
                         "midpoint, turning into heading in tight turns")
     p.add_argument("--side-start", choices=SIDE_STARTS, default=EnvConfig.side_start,
                    help="speed_side: how the first step's guess of the side is held "
-                        "(app/side.py): like any estimate, or on probation (flipped at a "
-                        "1.5 cm gap) until the payload is within 1 cm of the path")
+                        "(app/side.py): like any estimate, or on probation (flipped once e_c "
+                        "exceeds twice the estimate by 1 cm) until e_c is under 7 mm")
     p.add_argument("--yaw-rate", choices=YAW_RATES, default=EnvConfig.yaw_rate,
                    help="delta: the policy outputs the change of w_e and w_f from the last "
                         "command (added back inside the exported network; with "
