@@ -464,6 +464,12 @@ def test_follower_speed_action_is_the_paper_nodes_formula_inverted(tmp_path):
                           str(tmp_path / "layout.json"), "--out", str(tmp_path / "no")],
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "app.rl.policy_export",
+                          str(tmp_path / "final.pt"), "--out", str(tmp_path / "no"),
+                          "--side-start", "probation"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "speed_side" in bad.stderr, bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "no").exists()
     bad = subprocess.run([sys.executable, "-m", "app", "train", "--layout", "preview",
                           "--follower-action", "speed"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)

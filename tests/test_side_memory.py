@@ -369,6 +369,27 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     assert again.returncode == 0, again.stderr[-2000:]
     card = json.loads((tmp_path / "a" / "layout.json").read_text())
     assert (card["side_motion"], card["side_start"]) == ("midpoint", "probation")
+    assert "side_start_trained" not in card
+    # Shipped with another side start: the same network, the card names both starts, and
+    # the ONNX carries the memory of the start it was shipped with.
+    ship = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
+                           "--export", "final", "--out", str(tmp_path / "s"), "--skip-table",
+                           "--side-start", "guess"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert ship.returncode == 0, ship.stderr[-2000:]
+    lay = json.loads((tmp_path / "s" / "policy.json").read_text())["layout"]
+    assert (lay["side_start"], lay["side_start_trained"]) == ("guess", "probation")
+    sess = ort.InferenceSession(str(tmp_path / "s" / "policy.onnx"))
+    shipped = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]
+                              for row in obs])
+    np.testing.assert_allclose((shipped[:, 2] - shipped[:, 3]) / SCALE,
+                               side_state(obs, "midpoint", "guess")[1], atol=2e-6)
+    # Where no guess is on probation the two exports command the same.
+    same = (np.abs(remembered(obs)) < BAND) & ((remembered(obs) != 0) | (obs[:, 2] < CONFIRM))
+    assert same.sum() > 5 and (~same).sum() > 5
+    np.testing.assert_allclose(shipped[same], out[same], atol=2e-6)
+    assert not np.allclose(shipped[~same][:, 2] - shipped[~same][:, 3],
+                           out[~same][:, 2] - out[~same][:, 3], atol=1e-3)
     resume = subprocess.run([*base, "--resume", str(tmp_path / "r" / "final.pt"),
                              "--log-dir", str(tmp_path / "b")],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -16,13 +16,16 @@ from rsl_rl.algorithms import PPO
 
 from app.layouts import layout
 from app.rl.model import FollowerSideHead, FollowerSpeedHead, MirrorSymmetric
+from app.side import SIDE_STARTS
 
 
 def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "relative",
            yaw_rate: str = "absolute", side_motion: str = "heading",
-           side_start: str = "guess") -> None:
+           side_start: str = "guess", trained_side_start: str | None = None) -> None:
     """TorchScript (policy.pt: fixed input scaling + MLP, deterministic mean) and ONNX (input
-    ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file."""
+    ``obs``, 1 x N float32; output ``actions``, 1 x 5), the ONNX as one self-contained file.
+    ``trained_side_start``: the side start the network trained with, when it is exported
+    with another (the card then names both)."""
     import contextlib
     import io
 
@@ -57,16 +60,23 @@ def export(alg: PPO, out_dir: Path, layout_name: str, follower_action: str = "re
             "yaw_rate": yaw_rate,
             **({"side_motion": side_motion, "side_start": side_start}
                if follower_action == "speed_side" else {}),
+            **({"side_start_trained": trained_side_start}
+               if trained_side_start not in (None, side_start) else {}),
             "mirror_symmetric": isinstance(getattr(policy, "mlp", None), MirrorSymmetric)}
     (out_dir / "layout.json").write_text(json.dumps(card, indent=1))
     if was_training:
         policy.train()
 
 
-def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
+def export_checkpoint(checkpoint: Path, out_dir: Path, side_start: str | None = None) -> dict:
     """Export a training checkpoint (``model_N.pt``, ``policies/checkpoint.pt``) again with
     this code's :func:`export`: the network, layout and follower action come from the config
-    saved in it. Returns that config."""
+    saved in it. Returns that config.
+
+    ``side_start`` (a ``speed_side`` checkpoint only) exports it with another way of holding
+    the side estimate's first guess than it trained with (app/side.py ``side_state``). The
+    network is the same; the estimate it reads differs only while a first guess is on
+    probation, which no episode that starts on the path (e_c under ``CONFIRM``) ever is."""
     from app.rl.env import VecPathEnv
     from app.rl.train import RslVecEnv, TrainConfig, build_algorithm
 
@@ -85,7 +95,14 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
     config.env.follower_action = c["env"].get("follower_action", "relative")
     config.env.yaw_rate = c["env"].get("yaw_rate", "absolute")
     config.env.side_motion = c["env"].get("side_motion", "heading")
-    config.env.side_start = c["env"].get("side_start", "guess")
+    config.env.side_start = trained = c["env"].get("side_start", "guess")
+    if side_start is not None:
+        if side_start not in SIDE_STARTS:
+            raise ValueError(f"side start {side_start!r}: one of {', '.join(SIDE_STARTS)}")
+        if config.env.follower_action != "speed_side":
+            raise ValueError(f"{checkpoint}: a side start needs a speed_side policy (this "
+                             f"one's follower action is {config.env.follower_action})")
+        config.env.side_start = side_start
     config.ppo.symmetric = c["ppo"].get("symmetric", False)
     for key in ("hidden_dims", "activation", "init_std", "output_bias"):
         if key in c["ppo"]:
@@ -97,7 +114,7 @@ def export_checkpoint(checkpoint: Path, out_dir: Path) -> dict:
         alg = build_algorithm(RslVecEnv(env, config.env.time_limit), config)
         alg.load(saved, None, True)
         export(alg, out_dir, config.env.layout, config.env.follower_action,
-               config.env.yaw_rate, config.env.side_motion, config.env.side_start)
+               config.env.yaw_rate, config.env.side_motion, config.env.side_start, trained)
     finally:
         env.close()
     return c
@@ -112,9 +129,12 @@ def main(argv: list[str] | None = None) -> int:
         description="export a training checkpoint again (policy.pt, policy.onnx, layout.json)")
     p.add_argument("checkpoint", help="model_N.pt of a run, or a shipped checkpoint.pt")
     p.add_argument("--out", required=True, help="folder to write the export into")
+    p.add_argument("--side-start", choices=SIDE_STARTS,
+                   help="a speed_side policy: hold the side estimate's first guess this way "
+                        "instead of as it trained (app/side.py; the card names both)")
     args = p.parse_args(argv)
     try:
-        export_checkpoint(Path(args.checkpoint), Path(args.out))
+        export_checkpoint(Path(args.checkpoint), Path(args.out), args.side_start)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

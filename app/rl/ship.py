@@ -15,6 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from app.side import SIDE_STARTS
 from app.task import ACTION_LIMITS, ACTION_NAMES, FAILURE_PENALTY, FORMATION_SCALE, SPEED_CAP
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -211,14 +212,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--previous", help="the run this one resumed (its curve comes first)")
     p.add_argument("--seeds", default="",
                    help="what other seeds of the same recipe gave (for the card)")
+    p.add_argument("--side-start", choices=SIDE_STARTS,
+                   help="a speed_side policy: export its checkpoint again with this side "
+                        "start (app.rl.policy_export --side-start) instead of copying the "
+                        "run's export")
     args = p.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
     export, iteration, checkpoint = chosen_export(run, args.export)
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("policy.pt", "policy.onnx"):
-        shutil.copy(export / name, out / name)
+    if args.side_start:
+        from app.rl.policy_export import export_checkpoint
+
+        try:
+            export_checkpoint(checkpoint, out, args.side_start)
+        except (OSError, ValueError) as exc:
+            p.error(str(exc))
+        lay = json.loads((out / "layout.json").read_text())
+        (out / "layout.json").unlink()
+    else:
+        for name in ("policy.pt", "policy.onnx"):
+            shutil.copy(export / name, out / name)
+        lay = json.loads((export / "layout.json").read_text())
     shutil.copy(checkpoint, out / "checkpoint.pt")
-    lay = json.loads((export / "layout.json").read_text())
     rows = read_curve(run)
     if args.previous:
         first = rows[0]["iteration"]
