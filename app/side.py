@@ -82,8 +82,12 @@ return (the pair crabs), the estimate stays cut to e_c, and the side flips: the 
 ``heading`` policy is back from 3-15 cm starts on either side within 4.6 s.
 ``start="probation"`` (:func:`side_state`) catches the wrong guess: the two blend policies
 trained with it are back from 29-32 of those 32 starts by 5 s (the blend ones: 16-23), but
-track worse on paths of 0.1 m spacing and in the U-turns, where probation never runs
-(policies/TRAINING_LOG.md), so ``guess`` stays the default.
+track worse on paths of 0.1 m spacing and in the U-turns, where probation never runs (as
+two of four blend seeds trained without it do, policies/TRAINING_LOG.md), so ``guess``
+stays the default. Exported with probation (``python -m app.rl.policy_export
+--side-start``), the four blend policies trained with ``guess`` are back from 27-32 of the
+32 (with ``guess``: 16-26), the same network and the same results on every route that
+starts on the path.
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
