@@ -197,6 +197,26 @@ def chosen_export(run: Path, export: str) -> tuple[Path, int, Path]:
     return run / export, iteration, run / f"model_{iteration}.pt"
 
 
+def ship_policy_files(export: Path, checkpoint: Path, out: Path, side_start: str | None
+                      ) -> dict:
+    """policy.pt, policy.onnx and checkpoint.pt into ``out``; returns the layout card. With
+    ``side_start`` the checkpoint is exported again with it (app.rl.policy_export) instead
+    of copying the run's export."""
+    out.mkdir(parents=True, exist_ok=True)
+    if side_start:
+        from app.rl.policy_export import export_checkpoint
+
+        export_checkpoint(checkpoint, out, side_start)
+        lay = json.loads((out / "layout.json").read_text())
+        (out / "layout.json").unlink()
+    else:
+        for name in ("policy.pt", "policy.onnx"):
+            shutil.copy(export / name, out / name)
+        lay = json.loads((export / "layout.json").read_text())
+    shutil.copy(checkpoint, out / "checkpoint.pt")
+    return lay
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
     p.add_argument("run", help="training run folder (runs/...)")
@@ -219,21 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     run, out = Path(args.run), Path(args.out)
     export, iteration, checkpoint = chosen_export(run, args.export)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.side_start:
-        from app.rl.policy_export import export_checkpoint
-
-        try:
-            export_checkpoint(checkpoint, out, args.side_start)
-        except (OSError, ValueError) as exc:
-            p.error(str(exc))
-        lay = json.loads((out / "layout.json").read_text())
-        (out / "layout.json").unlink()
-    else:
-        for name in ("policy.pt", "policy.onnx"):
-            shutil.copy(export / name, out / name)
-        lay = json.loads((export / "layout.json").read_text())
-    shutil.copy(checkpoint, out / "checkpoint.pt")
+    try:
+        lay = ship_policy_files(export, checkpoint, out, args.side_start)
+    except (OSError, ValueError) as exc:
+        p.error(str(exc))
     rows = read_curve(run)
     if args.previous:
         first = rows[0]["iteration"]
