@@ -377,6 +377,12 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
                            "--side-start", "guess"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert ship.returncode == 0, ship.stderr[-2000:]
+    missing = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
+                              "--export", "export_9999", "--out", str(tmp_path / "m"),
+                              "--skip-table"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=300)
+    assert missing.returncode == 2 and "export_9999" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1, missing.stderr
     lay = json.loads((tmp_path / "s" / "policy.json").read_text())["layout"]
     assert (lay["side_start"], lay["side_start_trained"]) == ("guess", "probation")
     sess = ort.InferenceSession(str(tmp_path / "s" / "policy.onnx"))

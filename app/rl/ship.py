@@ -242,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         lay = ship_policy_files(export, checkpoint, out, args.side_start)
     except (OSError, ValueError) as exc:
-        p.error(str(exc))
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rows = read_curve(run)
     if args.previous:
         first = rows[0]["iteration"]
