@@ -341,7 +341,8 @@ def test_the_blend_motion_is_midpoint_in_line_heading_in_tight_turns_and_mirrors
 def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     """``train --side-motion midpoint --side-start probation``: the card says so, the
     exported network predicts and carries its memory with them, exporting the checkpoint
-    again keeps them, and resuming it as ``heading`` is refused in one line."""
+    again keeps them, shipping it with another side start names both on the card, and
+    resuming it as ``heading`` is refused in one line."""
     import json
     import subprocess
     import sys
@@ -377,12 +378,6 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
                            "--side-start", "guess"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert ship.returncode == 0, ship.stderr[-2000:]
-    missing = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
-                              "--export", "export_9999", "--out", str(tmp_path / "m"),
-                              "--skip-table"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=300)
-    assert missing.returncode == 2 and "export_9999" in missing.stderr
-    assert len(missing.stderr.strip().splitlines()) == 1, missing.stderr
     lay = json.loads((tmp_path / "s" / "policy.json").read_text())["layout"]
     assert (lay["side_start"], lay["side_start_trained"]) == ("guess", "probation")
     sess = ort.InferenceSession(str(tmp_path / "s" / "policy.onnx"))
@@ -396,6 +391,13 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     np.testing.assert_allclose(shipped[same], out[same], atol=2e-6)
     assert not np.allclose(shipped[~same][:, 2] - shipped[~same][:, 3],
                            out[~same][:, 2] - out[~same][:, 3], atol=1e-3)
+    # An export the run does not have: one line, exit 2.
+    missing = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
+                              "--export", "export_9999", "--out", str(tmp_path / "m"),
+                              "--skip-table"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=300)
+    assert missing.returncode == 2 and "export_9999" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1, missing.stderr
     resume = subprocess.run([*base, "--resume", str(tmp_path / "r" / "final.pt"),
                              "--log-dir", str(tmp_path / "b")],
                             cwd=ROOT, capture_output=True, text=True, timeout=300)
