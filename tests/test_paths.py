@@ -475,6 +475,26 @@ def test_training_validation_and_test_routes_never_overlap():
     assert all(n.startswith("test_") for n, _ in test)
     for (_, a), (_, b) in zip(val, test, strict=True):
         assert a.shape != b.shape or not np.allclose(a, b)
+    # --test --routes-seed K: other routes of the test stream, the same turns.
+    other = validation_paths(3, test=True, seed=11)
+    assert [n for n, _ in other[:3]] == ["test_11_0", "test_11_1", "test_11_2"]
+    assert not {tuple(np.round(p[5], 6)) for _, p in other[:3]} & (
+        set(firsts[TRAIN]) | set(firsts[TEST]))
+    for (_, a), (_, b) in zip(other[3:], test[3:], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_validate_cli_refuses_a_routes_seed_outside_the_test_set(capsys):
+    from app.rl.validate import main
+
+    for argv, why in ((["baseline", "--routes-seed", "3"], "with --test"),
+                      (["baseline", "--test", "--routes-seed", "-1"], "0..4294967295"),
+                      (["baseline", "--turns", "--bumps"], "different sets"),
+                      (["baseline", "--turns", "--test", "--routes-seed", "2"], "with --test")):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert why in capsys.readouterr().err.splitlines()[-1]
 
 
 def _reversals(pts: np.ndarray, tighter_than: float) -> int:
@@ -574,6 +594,51 @@ def test_the_path_kinds_set_is_new_to_training_and_runs_the_baseline_too():
     assert why_not_completed(r) is None
 
 
+def test_the_turn_sweep_enters_each_u_turn_after_every_lead_in():
+    """``app.rl.validate --turns``: the 0.8 m U-turn left and right, dense and 0.1 m spaced,
+    after each of the 11 lead-ins; each path is the straight lead-in, then half a circle of
+    0.8 m radius turning the way its name says, and the summary counts the turns over the
+    bar."""
+    from app.rl.validate import (
+        TURN_LEADS,
+        U_TURN_BAR,
+        VALIDATION_TURN_LEADS,
+        _run,
+        summarise,
+        turn_sweep,
+    )
+
+    sweep = turn_sweep()
+    names = [n for n, _ in sweep]
+    assert len(set(names)) == len(names) == 4 * len(TURN_LEADS) == 44
+    assert TURN_LEADS[0] == 1.5 and TURN_LEADS[-1] == 2.5
+    # Validation chooses on other lead-ins than the test sweep reports.
+    chosen_on = [n for n, _ in turn_sweep(test=False)]
+    assert len(chosen_on) == 4 * len(VALIDATION_TURN_LEADS) == 20
+    assert not set(chosen_on) & set(names)
+    for name, pts in sweep:
+        path = paths.TrackedPath(pts, name)
+        assert path.spacing == pytest.approx(0.1 if "_sparse" in name else 0.005, rel=0.05)
+        lead = float(name.rsplit("_lead", 1)[1])
+        heading = np.unwrap(np.arctan2(*np.diff(pts, axis=0).T[::-1]))
+        ahead = path.s <= lead - 0.05
+        assert np.abs(pts[ahead, 1]).max() < 1e-9  # the lead-in is straight along +x
+        turned = heading[-1] - heading[0]
+        assert turned == pytest.approx(-math.pi if "_right" in name else math.pi, abs=0.15)
+        assert np.abs(paths.curvature(pts)).max() <= 1 / 0.8 * 1.02
+    # A real episode of the sweep's first turn, then the summary's count over the bar.
+    (name, pts), *_ = sweep
+    row = _run(("baseline", name, pts, "S1", "mid", "none"))
+    assert row["completed"] and row["cte_max"] < U_TURN_BAR
+    wide = {**row, "path": names[-1], "spacing": 0.1, "cte_max": U_TURN_BAR + 0.01}
+    summary = summarise("baseline", "turns", [row, wide, {**row, "physics_failed": "NaN"}])
+    assert (summary["u_turns"], summary["u_turns_over_bar"], summary["physics_failed"]) == (
+        2, 1, 1)
+    assert summary["cte_max_u_turn_dense"] == row["cte_max"]
+    assert summary["cte_max_u_turn_sparse"] == summary["cte_max_u_turn_right"] == \
+        U_TURN_BAR + 0.01
+
+
 def test_validation_says_why_an_episode_did_not_complete():
     from app.rl.validate import why_not_completed
 
@@ -618,7 +683,8 @@ def test_the_bump_set_puts_bumps_where_it_says():
     proc = subprocess.run([sys.executable, "-m", "app.rl.validate", "baseline", "--test",
                            "--bumps"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
-        "--test, --kinds, --bumps and --starts are different sets: give one")
+        "--test, --kinds, --bumps, --turns and --starts are different sets: give one "
+        "(--turns --test: the test set's turns)")
     r = _run(("baseline", "bumped", paths.straight(3.0, 0.005), "S1", "max",
               [(1.2, 0.02, 0.2)]))
     assert r["completed"] and r["bumps"] == [(1.2, 0.02, 0.2)]

@@ -12,8 +12,11 @@ all (:func:`kind_paths`), to see whether a policy tracks what users draw rather 
 it was trained on. ``--bumps`` runs bumps (:func:`bump_cases`): Table II's straight with
 its single and dual bumps, a bump in the middle of a 0.8 m U-turn, and three skewed bumps
 of different heights along a held-out route. ``--starts`` starts the pair off a straight
-path (:mod:`app.rl.starts`). ``baseline`` as a target runs the classical baseline on the
-same set.
+path (:mod:`app.rl.starts`). ``--turns`` runs the 0.8 m U-turn, left and right, dense and at
+0.1 m spacing, after each of :data:`TURN_LEADS` (:func:`turn_sweep`): which state a turn
+finds the pair in is chance, and one lead-in per set made a policy look sound in the turn
+that fails it after most others (policies/TRAINING_LOG.md). ``baseline`` as a target runs
+the classical baseline on the same set.
 """
 
 from __future__ import annotations
@@ -34,6 +37,10 @@ from app.rl.routes import TEST, VALIDATION, routes
 from app.task import DISTANCE_LIMITS
 
 CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mid")]
+# m of straight before the turn: the test sweep's, and validation's (others, fewer)
+TURN_LEADS = tuple(round(1.5 + 0.1 * i, 1) for i in range(11))
+VALIDATION_TURN_LEADS = (1.55, 1.75, 1.95, 2.15, 2.35)
+U_TURN_BAR = 0.08  # m: the paper layout's bar on a U-turn's CTE maximum (the issue's)
 
 
 def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead: float = 1.5
@@ -42,19 +49,34 @@ def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead:
     return P._arc_line([(lead, 0.0), (math.pi * radius, k), (1.5, 0.0)], spacing)
 
 
-def validation_paths(count: int = 6, test: bool = False) -> list[tuple[str, np.ndarray]]:
+def validation_paths(count: int = 6, test: bool = False, seed: int = 0
+                     ) -> list[tuple[str, np.ndarray]]:
     """Held-out routes and 180-degree turns at 0.8 m: left (dense and sparse) and right (a
     left turn is the paper node's hard case: its follower formula nears its singularity).
     ``test``: the test set instead, for reported figures: routes of another seed stream,
     never used to choose a checkpoint, and the turns with a longer lead-in (right sparse
-    instead of left sparse)."""
+    instead of left sparse); ``seed`` draws other routes of that stream (0: the test set
+    every figure in policies/ was measured on)."""
     if test:
-        return [*routes(count, 0, TEST, length=10.0), ("test_u_turn_0.8m", u_turn(lead=2.0)),
+        return [*routes(count, seed, TEST, length=10.0), ("test_u_turn_0.8m", u_turn(lead=2.0)),
                 ("test_u_turn_0.8m_right_sparse", u_turn(spacing=0.1, left=False, lead=2.0)),
                 ("test_u_turn_0.8m_right", u_turn(left=False, lead=2.0))]
     return [*routes(count, 0, VALIDATION, length=10.0), ("u_turn_0.8m", u_turn()),
             ("u_turn_0.8m_sparse", u_turn(spacing=0.1)),
             ("u_turn_0.8m_right", u_turn(left=False))]
+
+
+def turn_sweep(test: bool = True) -> list[tuple[str, np.ndarray]]:
+    """The 0.8 m U-turn, left and right, dense and at 0.1 m spacing, after each lead-in of
+    :data:`TURN_LEADS` (44 paths; ``test=False``: :data:`VALIDATION_TURN_LEADS`, 20 paths,
+    to choose on). Every entry differs in the state the pair is in when the turn starts
+    (its sway, the side estimate's error, where between two waypoints it is on 0.1 m
+    spacing), and a policy that fails one entry in several fails the turn: the validation
+    and test sets each hold one lead-in per turn."""
+    return [(f"sweep_u_turn_0.8m{'' if left else '_right'}{'_sparse' if sparse else ''}"
+             f"_lead{lead}", u_turn(spacing=0.1 if sparse else 0.005, left=left, lead=lead))
+            for left in (True, False) for sparse in (False, True)
+            for lead in (TURN_LEADS if test else VALIDATION_TURN_LEADS)]
 
 
 def _drawn(rng: np.random.Generator, corners: int = 7) -> np.ndarray:
@@ -136,17 +158,28 @@ def why_not_completed(r: dict) -> str | None:
 
 
 def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
-             kinds: bool = False, bumps: bool = False) -> dict:
+             kinds: bool = False, bumps: bool = False, turns: bool = False,
+             routes_seed: int = 0) -> dict:
     """The summary of ``policy`` (a .pt file, or ``baseline``) on the validation set (the
     test set with ``test``, :func:`kind_paths` with ``kinds``, :func:`bump_cases` with
-    ``bumps``), every path at both heights with S1 and S2. Metrics are over the episodes
-    the physics completed; ``physics_failed`` counts the others."""
-    cases = (bump_cases() if bumps else
-             [(name, pts, "none") for name, pts in (kind_paths() if kinds
-                                                    else validation_paths(count, test))])
+    ``bumps``, :func:`turn_sweep` with ``turns``), every path at both heights with S1 and
+    S2. Metrics are over the episodes the physics completed; ``physics_failed`` counts the
+    others. ``routes_seed``: other routes of the test stream (``test`` only)."""
+    named = (kind_paths() if kinds else turn_sweep(test) if turns
+             else validation_paths(count, test, routes_seed))
+    cases = bump_cases() if bumps else [(name, pts, "none") for name, pts in named]
     jobs = [(policy, name, pts, pl, h, b) for name, pts, b in cases for pl, h in CASES]
     with mp.get_context("spawn").Pool(workers) as pool:
         everything = pool.map(_run, jobs)
+    name = ("bumps" if bumps else "kinds" if kinds else "test_turns" if turns and test
+            else "turns" if turns else "test" if test else "validation")
+    return summarise(policy, name, everything)
+
+
+def summarise(policy: str, set_name: str, everything: list[dict]) -> dict:
+    """The summary of one set's episodes (:func:`_run`'s rows): drops, completion, CTE RMSE
+    over dense and 0.1 m-spaced paths, HE RMSE, the U-turns' maxima and how many are over
+    :data:`U_TURN_BAR`, the score that chooses a checkpoint, and the rows themselves."""
     results = [r for r in everything if "physics_failed" not in r]
     dense = [r for r in results if r["spacing"] < 0.05]
     sparse = [r for r in results if r["spacing"] >= 0.05]
@@ -162,7 +195,7 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
 
     summary = {
         "policy": policy,
-        "set": "bumps" if bumps else "kinds" if kinds else "test" if test else "validation",
+        "set": set_name,
         "episodes": len(everything),
         "dropped": sum(r["dropped"] for r in results),
         "completed": sum(r["completed"] for r in results),
@@ -173,6 +206,12 @@ def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
         "cte_max_u_turn": turn_max(None),
         "cte_max_u_turn_left": turn_max("left"),
         "cte_max_u_turn_right": turn_max("right"),
+        "cte_max_u_turn_dense": over([r for r in turns if r["spacing"] < 0.05], "cte_max",
+                                     np.max),
+        "cte_max_u_turn_sparse": over([r for r in turns if r["spacing"] >= 0.05], "cte_max",
+                                      np.max),
+        "u_turns_over_bar": sum(r["cte_max"] > U_TURN_BAR for r in turns),
+        "u_turns": len(turns),
         "cte_max": over(results, "cte_max", np.max),
         "worst_cte_rmse_dense": over(dense, "cte_rmse", np.max),
         "robot_distance_min": over(results, "robot_distance_min", np.min),
@@ -198,18 +237,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
     p.add_argument("--test", action="store_true",
                    help="the test set (another seed stream; report it, never select on it)")
+    p.add_argument("--routes-seed", type=int, default=0,
+                   help="with --test: other routes of the test stream (0: the test set "
+                        "policies/ reports; any other: routes no figure has used)")
     p.add_argument("--kinds", action="store_true",
                    help="path kinds the route generator does not make (figure-eight, "
                         "zig-zag, hairpins, a quick lane change, drawn paths)")
     p.add_argument("--bumps", action="store_true",
                    help="bumps: Table II's straight (single, dual), a bump in a U-turn, "
                         "skewed bumps along a held-out route")
+    p.add_argument("--turns", action="store_true",
+                   help="the 0.8 m U-turns (left, right, dense, 0.1 m) after 5 lead-ins "
+                        "of 1.55-2.35 m (with --test: 11 others, 1.5-2.5 m): how often a "
+                        "policy fails the turn; the best is the one with fewest over 0.08 m")
     p.add_argument("--starts", action="store_true",
                    help="starts 3-15 cm to either side of a straight path: when the pair "
                         "is back on it (app/rl/starts.py)")
     args = p.parse_args(argv)
-    if args.test + args.kinds + args.bumps + args.starts > 1:
-        p.error("--test, --kinds, --bumps and --starts are different sets: give one")
+    if args.test * (not args.turns) + args.kinds + args.bumps + args.turns + args.starts > 1:
+        p.error("--test, --kinds, --bumps, --turns and --starts are different sets: give one "
+                "(--turns --test: the test set's turns)")
+    if args.routes_seed and (not args.test or args.turns):
+        p.error("--routes-seed: with --test (other routes of the test stream)")
+    if not 0 <= args.routes_seed < 2**32:
+        p.error(f"--routes-seed {args.routes_seed}: 0..4294967295")
     files: list[Path] = []
     for t in map(Path, args.targets):
         if str(t) == "baseline":
@@ -230,14 +281,15 @@ def main(argv: list[str] | None = None) -> int:
             s = validate_starts(str(f), args.workers)
             ok = s["back"] == s["episodes"]
         else:
-            s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps)
+            s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps,
+                         args.turns, args.routes_seed)
             ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
         line = {k: v for k, v in s.items() if k != "results"}
         print(json.dumps(line), flush=True)
         if args.out:
             with open(args.out, "a") as fh:
                 fh.write(json.dumps(s) + "\n")
-        key = (not ok, s["score"])
+        key = (not ok, s["u_turns_over_bar"] if args.turns else 0, s["score"])
         if best is None or key < best[0]:
             best = (key, str(f))
     if best:
