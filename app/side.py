@@ -78,8 +78,9 @@ truth; the estimate then moves with the payload and keeps that error, which ``FL
 does not catch when d is under 3 cm (from larger starts, the estimate running ahead in the
 return leaves 1-4 cm), so the policy settles its estimate on the path and the payload up to
 5.7 cm off it for good. ``heading`` under-predicts the sideways motion of a
-return (the pair crabs), the estimate stays cut to e_c, and the side flips: the shipped
-``heading`` policy is back from 3-15 cm starts on either side within 4.6 s.
+return (the pair crabs), the estimate stays cut to e_c, and the side flips: the
+``heading`` policy shipped until 2026-12-25 is back from 3-15 cm starts on either side
+within 4.6 s.
 ``start="probation"`` (:func:`side_state`) catches the wrong guess: the two blend policies
 trained with it are back from 29-32 of those 32 starts by 5 s (the blend ones: 16-23), but
 track worse on paths of 0.1 m spacing and in the U-turns, where probation never runs (as
@@ -87,7 +88,7 @@ two of four blend seeds trained without it do, policies/TRAINING_LOG.md), so ``g
 stays the default. Exported with probation (``python -m app.rl.policy_export
 --side-start``), the four blend policies trained with ``guess`` are back from 27-32 of the
 32 (with ``guess``: 16-26), the same network and the same results on every route that
-starts on the path.
+starts on the path; the shipped paper policy is one of them (blend seed 2).
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.

@@ -77,12 +77,12 @@ def test_the_shipped_paper_policy_steers_back_only_with_its_side_memory():
     ctrl, card = _shipped(ROOT / "policies")
     assert card["layout"]["name"] == "paper"
     if card["config"]["env"].get("follower_action") == "speed_side":
-        # The wrong first guess costs about 2 s (known_limits). From 3 cm the wrong guess is
+        # The wrong first guess costs about 3 s (known_limits). From 3 cm the wrong guess is
         # 6 cm off, just under FLIP: a side estimate whose motion model is exact keeps it,
-        # and the pair settles 5 cm off the path for good (the blend and midpoint policies,
-        # policies/TRAINING_LOG.md); the shipped one comes back.
+        # and the pair settles 5 cm off the path for good (the blend and midpoint policies
+        # with --side-start guess, policies/TRAINING_LOG.md); the shipped one comes back.
         for offset in (0.1, -0.1, 0.03, -0.03):
-            _steers_back(ctrl, offset, settle=225)
+            _steers_back(ctrl, offset, settle=250)
         return
     obs, _ = _inputs_at_offset(0.1)
     cmd = ctrl.act(ControlInput(0.0, np.zeros((3, 3)), obs, None))

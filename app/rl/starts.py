@@ -4,7 +4,9 @@ No route of the validation or test sets starts off the path, but a teleop handov
 real robot does. A paper-layout policy cannot see which side it starts on (e_c is
 unsigned), and a ``speed_side`` policy's side estimate can keep a wrong first guess: the
 ``blend`` and ``midpoint`` policies settled up to 5.7 cm off a straight path, for good,
-from starts where the shipped ``heading`` one came back (policies/TRAINING_LOG.md). This
+from starts where the ``heading`` one shipped before them came back, and exported with
+``--side-start probation`` (the shipped paper policy) came back from 27-32 of the 32 by 5 s
+(policies/TRAINING_LOG.md). This
 set starts the pair aligned with a straight dense path, :data:`OFFSETS` to either side,
 with S1 and S2 at both heights, and reports when it is back within :data:`BACK_CTE` for
 good and how far off it ends.
