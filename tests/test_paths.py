@@ -722,3 +722,21 @@ def test_a_large_hinted_batch_is_searched_in_blocks_with_the_same_answers(monkey
     for a, b in zip(whole, chunked, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+def test_validate_lists_a_runs_exports_in_iteration_order(tmp_path):
+    """A run folder stands for its exports in iteration order (not name order), every k-th
+    of them, the last N, then its final policy; files and ``baseline`` pass as given."""
+    from app.rl.validate import _policy_files
+
+    run = tmp_path / "run"
+    for n in (9, 10, 100, 49):
+        (run / f"export_{n}").mkdir(parents=True)
+        (run / f"export_{n}" / "policy.pt").write_bytes(b"")
+    (run / "policy.pt").write_bytes(b"")
+    names = [f.parent.name for f in _policy_files([str(run)], 1, 0)]
+    assert names == ["export_9", "export_10", "export_49", "export_100", "run"]
+    assert [f.parent.name for f in _policy_files([str(run)], 2, 0)] == [
+        "export_9", "export_49", "run"]
+    assert [str(f) for f in _policy_files([str(run), "baseline", "p.pt"], 1, 1)] == [
+        str(run / "export_100" / "policy.pt"), str(run / "policy.pt"), "baseline", "p.pt"]

@@ -226,6 +226,22 @@ def summarise(policy: str, set_name: str, everything: list[dict]) -> dict:
     return summary
 
 
+def _policy_files(targets: list[str], every: int, last: int) -> list[Path]:
+    """The policies a command line names: files and ``baseline`` as given, and for a run
+    folder every ``every``-th of its exports (the last ``last`` of them) and its final one."""
+    files: list[Path] = []
+    for t in map(Path, targets):
+        if str(t) == "baseline" or not t.is_dir():
+            files.append(t)
+            continue
+        exports = sorted(t.glob("export_*/policy.pt"),
+                         key=lambda f: int(f.parent.name.split("_")[1]))[::every]
+        if last:
+            exports = exports[-last:]
+        files += exports + ([t / "policy.pt"] if (t / "policy.pt").exists() else [])
+    return files
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.validate", description=__doc__)
     p.add_argument("targets", nargs="+",
@@ -261,20 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--routes-seed: with --test (other routes of the test stream)")
     if not 0 <= args.routes_seed < 2**32:
         p.error(f"--routes-seed {args.routes_seed}: 0..4294967295")
-    files: list[Path] = []
-    for t in map(Path, args.targets):
-        if str(t) == "baseline":
-            files.append(t)
-        elif t.is_dir():
-            exports = sorted(t.glob("export_*/policy.pt"),
-                             key=lambda f: int(f.parent.name.split("_")[1]))[:: args.every]
-            if args.last:
-                exports = exports[-args.last:]
-            files += exports + ([t / "policy.pt"] if (t / "policy.pt").exists() else [])
-        else:
-            files.append(t)
     best = None
-    for f in files:
+    for f in _policy_files(args.targets, args.every, args.last):
         if args.starts:
             from app.rl.starts import validate_starts  # it imports this module's CASES
 
