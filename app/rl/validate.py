@@ -270,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="starts 3-15 cm to either side of a straight path: when the pair "
                         "is back on it (app/rl/starts.py)")
     args = p.parse_args(argv)
-    if args.test * (not args.turns) + args.kinds + args.bumps + args.turns + args.starts > 1:
+    test_routes = args.test and not args.turns  # --turns --test is the test set's turns
+    if sum((test_routes, args.kinds, args.bumps, args.turns, args.starts)) > 1:
         p.error("--test, --kinds, --bumps, --turns and --starts are different sets: give one "
                 "(--turns --test: the test set's turns)")
     if args.routes_seed and (not args.test or args.turns):
