@@ -740,3 +740,42 @@ def test_validate_lists_a_runs_exports_in_iteration_order(tmp_path):
         "export_9", "export_49", "run"]
     assert [str(f) for f in _policy_files([str(run), "baseline", "p.pt"], 1, 1)] == [
         str(run / "export_100" / "policy.pt"), str(run / "policy.pt"), "baseline", "p.pt"]
+
+
+def test_validate_choose_ranks_by_completion_then_swept_turns_then_score(monkeypatch, capsys):
+    """``--choose``: each policy's validation set and validation turn sweep; an incomplete
+    set loses to any complete one, then fewer swept U-turns over the bar win, then the
+    validation score. Both summaries of every policy are printed."""
+    import json
+
+    from app.rl import validate as V
+
+    sets = {  # policy: (validation completed of 24, validation score, sweep turns over bar)
+        "a.pt": (24, 0.80, 3), "b.pt": (24, 0.95, 0), "c.pt": (24, 0.90, 0),
+        "d.pt": (23, 0.50, 0)}
+    calls = []
+
+    def fake(policy, count=6, workers=2, test=False, kinds=False, bumps=False, turns=False,
+             routes_seed=0):
+        calls.append((policy, turns, test))
+        completed, score, over = sets[policy]
+        if turns:
+            return {"set": "turns", "episodes": 80, "completed": 80, "dropped": 0,
+                    "u_turns_over_bar": over, "score": 0.1}
+        return {"set": "validation", "episodes": 24, "completed": completed, "dropped": 0,
+                "u_turns_over_bar": 0, "score": score}
+
+    monkeypatch.setattr(V, "validate", fake)
+    assert V.main([*sets, "--choose"]) == 0
+    out, err = capsys.readouterr()
+    assert err.splitlines()[-1] == "best: c.pt"
+    assert [json.loads(line)["set"] for line in out.splitlines()] == ["validation", "turns"] * 4
+    assert calls == [(p, turns, False) for p in sets for turns in (False, True)]
+    # Without --choose the same validation sets rank by completion, then score alone.
+    assert V.main(list(sets)) == 0
+    assert capsys.readouterr().err.splitlines()[-1] == "best: a.pt"
+    for argv in (["a.pt", "--choose", "--test"], ["a.pt", "--choose", "--turns"]):
+        with pytest.raises(SystemExit) as exc:
+            V.main(argv)
+        assert exc.value.code == 2
+        assert "different sets" in capsys.readouterr().err.splitlines()[-1]

@@ -15,8 +15,9 @@ of different heights along a held-out route. ``--starts`` starts the pair off a 
 path (:mod:`app.rl.starts`). ``--turns`` runs the 0.8 m U-turn, left and right, dense and at
 0.1 m spacing, after each of :data:`TURN_LEADS` (:func:`turn_sweep`): which state a turn
 finds the pair in is chance, and one lead-in per set made a policy look sound in the turn
-that fails it after most others (policies/TRAINING_LOG.md). ``baseline`` as a target runs
-the classical baseline on the same set.
+that fails it after most others (policies/TRAINING_LOG.md). ``--choose`` runs the
+validation set and the validation sweep of each policy and ranks by both
+(:func:`choice_key`). ``baseline`` as a target runs the classical baseline on the same set.
 """
 
 from __future__ import annotations
@@ -242,6 +243,30 @@ def _policy_files(targets: list[str], every: int, last: int) -> list[Path]:
     return files
 
 
+def choice_key(summary: dict, sweep: dict | None = None) -> tuple:
+    """How a policy ranks (the least is best): a drop or an incomplete path first, then,
+    given a turn sweep (:func:`turn_sweep`), its U-turns over :data:`U_TURN_BAR`, then the
+    score. ``--choose`` ranks by the validation set and the validation sweep: the rule
+    that chose the shipped paper policy (policies/TRAINING_LOG.md)."""
+    ok = summary["dropped"] == 0 and summary["completed"] == summary["episodes"]
+    return (not ok, sweep["u_turns_over_bar"] if sweep else 0, summary["score"])
+
+
+def _summaries(policy: str, args: argparse.Namespace) -> tuple[list[dict], tuple]:
+    """The summaries of one policy that a command line asks for, and its rank."""
+    if args.starts:
+        from app.rl.starts import validate_starts  # it imports this module's CASES
+
+        s = validate_starts(policy, args.workers)
+        return [s], (s["back"] != s["episodes"], 0, s["score"])
+    s = validate(policy, args.count, args.workers, args.test, args.kinds, args.bumps,
+                 args.turns, args.routes_seed)
+    if not args.choose:
+        return [s], choice_key(s, s if args.turns else None)
+    sweep = validate(policy, workers=args.workers, turns=True)
+    return [s, sweep], choice_key(s, sweep)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.validate", description=__doc__)
     p.add_argument("targets", nargs="+",
@@ -269,32 +294,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--starts", action="store_true",
                    help="starts 3-15 cm to either side of a straight path: when the pair "
                         "is back on it (app/rl/starts.py)")
+    p.add_argument("--choose", action="store_true",
+                   help="the validation set and the validation turn sweep of each policy; "
+                        "the best has every path complete, then the fewest swept U-turns "
+                        "over 0.08 m, then the best validation score (how the shipped paper "
+                        "policy was chosen)")
     args = p.parse_args(argv)
     test_routes = args.test and not args.turns  # --turns --test is the test set's turns
-    if sum((test_routes, args.kinds, args.bumps, args.turns, args.starts)) > 1:
-        p.error("--test, --kinds, --bumps, --turns and --starts are different sets: give one "
-                "(--turns --test: the test set's turns)")
+    sets = (test_routes, args.kinds, args.bumps, args.turns, args.starts, args.choose)
+    if sum(sets) > 1 or (args.choose and args.test):
+        p.error("--test, --kinds, --bumps, --turns, --starts and --choose are different "
+                "sets: give one (--turns --test: the test set's turns)")
     if args.routes_seed and (not args.test or args.turns):
         p.error("--routes-seed: with --test (other routes of the test stream)")
     if not 0 <= args.routes_seed < 2**32:
         p.error(f"--routes-seed {args.routes_seed}: 0..4294967295")
     best = None
     for f in _policy_files(args.targets, args.every, args.last):
-        if args.starts:
-            from app.rl.starts import validate_starts  # it imports this module's CASES
-
-            s = validate_starts(str(f), args.workers)
-            ok = s["back"] == s["episodes"]
-        else:
-            s = validate(str(f), args.count, args.workers, args.test, args.kinds, args.bumps,
-                         args.turns, args.routes_seed)
-            ok = s["dropped"] == 0 and s["completed"] == s["episodes"]
-        line = {k: v for k, v in s.items() if k != "results"}
-        print(json.dumps(line), flush=True)
-        if args.out:
-            with open(args.out, "a") as fh:
-                fh.write(json.dumps(s) + "\n")
-        key = (not ok, s["u_turns_over_bar"] if args.turns else 0, s["score"])
+        summaries, key = _summaries(str(f), args)
+        for s in summaries:
+            print(json.dumps({k: v for k, v in s.items() if k != "results"}), flush=True)
+            if args.out:
+                with open(args.out, "a") as fh:
+                    fh.write(json.dumps(s) + "\n")
         if best is None or key < best[0]:
             best = (key, str(f))
     if best:
