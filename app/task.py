@@ -290,6 +290,14 @@ class PathTask:
         self._prev_xy = xp.zeros((batch, 2))
         self._last: StepResult | None = None
 
+    def set_part(self, env_ids, part) -> None:
+        """Worlds ``env_ids`` follow parts ``part`` of the joined path from now on (call it
+        before their :meth:`reset`)."""
+        xp = self.xp
+        ids, part = xp.asarray(env_ids), xp.asarray(part, dtype=xp.int64)
+        self.part[ids] = part
+        self._length[ids] = self.path.lengths[part]
+
     def reset(self, poses: np.ndarray, payload_z: np.ndarray, env_ids=None) -> StepResult:
         """Start (some of) the batch afresh; the nearest waypoint is searched globally.
         The returned result is the whole batch's, with the others' state unchanged."""

@@ -302,7 +302,7 @@ def test_train_flag_errors_are_one_line(monkeypatch, capsys):
                         ("--gamma", "nan"), ("--reversal-routes", "-1"),
                         ("--reversal-routes", "5 --paths straight"), ("--routes", "0"),
                         ("--routes", "301"), ("--routes", "40 --paths straight"),
-                        ("--routes", "100 --reversal-routes 40"),
+                        ("--routes", "100 --reversal-routes 40"), ("--path-draw", "random"),
                         ("--reversal-routes", "120"), ("--u-turn-routes", "-1"),
                         ("--u-turn-routes", "201"), ("--u-turn-routes", "3 --paths straight"),
                         ("--u-turn-routes", "100"),
@@ -492,3 +492,42 @@ def test_ship_takes_a_numbered_export_or_the_runs_final_policy(tmp_path):
     assert chosen_export(tmp_path, "final") == (tmp_path, 1633, tmp_path / "final.pt")
     assert chosen_export(tmp_path, "export_1499") == (tmp_path / "export_1499", 1499,
                                                       tmp_path / "model_1499.pt")
+
+
+def test_path_draw_episode_drives_more_paths_than_worlds(capsys):
+    """``--path-draw episode``: each reset draws the path it follows, and the task measures
+    the errors against that path; the default keeps world i on path i mod the set's size.
+    The CLI then takes a set larger than ``--num-envs``, which it refuses otherwise."""
+    from app.rl.routes import TRAIN, routes
+    from app.rl.train_cli import _check_training_set, _parser, config_from_args
+
+    def e_c_matches_the_path_followed(batch: WorldBatch) -> None:
+        for i in range(batch.n):
+            path = batch.path_objs[batch.path_of[i]]
+            xy = batch.poses[i, 2:3, :2]
+            nearest = path.points[path.nearest_index(xy)[0]]
+            assert abs(batch.actor_obs[i, 2] - np.hypot(*(nearest - xy[0]))) < 1e-9
+            assert batch.task.part[i] == batch.path_of[i]
+            assert batch.task._length[i] == path.length
+
+    paths = routes(6, 0, TRAIN, length=5.0)
+    seen = {"world": set(), "episode": set()}
+    for draw in seen:
+        cfg = EnvConfig(num_envs=2, num_workers=1, path_draw=draw, time_limit=0.1,
+                        paths=paths, **QUIET)
+        batch = WorldBatch(cfg, np.arange(2))
+        batch.reset_all()
+        for _ in range(60):  # 0.1 s episodes: a reset every 5 steps, 12 per world
+            seen[draw].update((i, int(p)) for i, p in enumerate(batch.path_of))
+            e_c_matches_the_path_followed(batch)
+            batch.step(np.tile([0.2, 0.0, 0.2, 0.0, 0.0], (2, 1)))
+    assert seen["world"] == {(0, 0), (1, 1)}
+    assert len({p for _, p in seen["episode"]}) == 6  # every path driven by 2 worlds
+    with pytest.raises(ValueError, match="path_draw"):
+        VecPathEnv(EnvConfig(num_envs=2, num_workers=1, path_draw="random", paths=paths))
+    p = _parser()
+    _check_training_set(p, p.parse_args(["--routes", "200", "--path-draw", "episode"]))
+    assert config_from_args(p.parse_args(["--path-draw", "episode"])).env.path_draw == "episode"
+    with pytest.raises(SystemExit):
+        _check_training_set(p, p.parse_args(["--routes", "200"]))
+    assert "--path-draw episode" in capsys.readouterr().err

@@ -60,6 +60,7 @@ CAUSES = ("success", "dropped", "off_path", "bad_distance", "timeout", "physics"
 EPISODE_FIELDS = ("return", "length") + CAUSES + tuple(f"term_{t}" for t in TERM_NAMES)
 
 
+PATH_DRAWS = ("world", "episode")  # EnvConfig.path_draw
 TRAINING_ROUTES = 30  # generated routes in the default training set
 
 
@@ -105,6 +106,9 @@ class EnvConfig:
     heading_offset: float = 0.15  # rad
     robot_offset: float = 0.04  # m, each robot's own start offset
     end_margin: float = 3.0  # m: starts are drawn from [0, length - end_margin]
+    # Which path an episode follows: "world", world i always path i mod len(paths) (so no
+    # more paths than worlds are driven); "episode", each reset draws one uniformly.
+    path_draw: str = "world"
     time_limit: float = 60.0
     # Bumps: this share of episodes gets 1-2 bumps across the path ahead of its start, 1.2-2
     # m long (Table II's are 1.2 m), so that both wheels meet the rounded top, not the end.
@@ -250,6 +254,9 @@ class WorldBatch:
 
     def _reset_envs(self, local: np.ndarray) -> None:
         """New random episodes for worlds ``local`` (numpy indices), on the host."""
+        if self.config.path_draw == "episode":
+            self.path_of[local] = self.rng.integers(len(self.path_objs), size=len(local))
+            self.task.set_part(self.xp.asarray(local), self.xp.asarray(self.path_of[local]))
         for i in local:
             s0, config = self._random_config(int(i))
             self.worlds[i].reset(config)
@@ -375,6 +382,8 @@ class VecPathEnv:
             raise ValueError("num_envs and num_workers must be >= 1")
         if c.backend not in ("mujoco", "warp"):
             raise ValueError(f"backend: 'mujoco' or 'warp', got {c.backend!r}")
+        if c.path_draw not in PATH_DRAWS:
+            raise ValueError(f"path_draw: one of {', '.join(PATH_DRAWS)}, got {c.path_draw!r}")
         self.num_envs = c.num_envs
         self.num_obs, self.num_actions = actor_dim(c.layout, c.follower_action), ACT_DIM
         self.num_critic_obs = CRITIC.dim

@@ -13,7 +13,7 @@ from app.cli import EXIT_INTERRUPTED, terminate_on_signals
 from app.layouts import LAYOUTS, mirror
 from app.paths import straight
 from app.rl import train as T
-from app.rl.env import TRAINING_ROUTES, EnvConfig, training_paths
+from app.rl.env import PATH_DRAWS, TRAINING_ROUTES, EnvConfig, training_paths
 from app.rl.imitation import ImitationConfig
 from app.rl.train import ROOT, PPOConfig, TrainConfig, resume_mismatch, train
 from app.side import SIDE_MOTIONS, SIDE_STARTS
@@ -102,6 +102,10 @@ def _training_set_flags(p: argparse.ArgumentParser) -> None:
                    help="add N generated serpentines of 180-degree turns at 0.8-1.2 m radius, "
                         "half of them at 0.1 m spacing (app/rl/routes.py u_turn_pieces), to "
                         "the training routes; with --paths routes")
+    p.add_argument("--path-draw", choices=PATH_DRAWS, default=EnvConfig.path_draw,
+                   help="which path an episode follows: world (world i always path i mod "
+                        "the set's size, so the set may not outnumber --num-envs) or episode "
+                        "(each reset draws one, so any number of paths is driven)")
     p.add_argument("--s2-fraction", type=float, default=EnvConfig.s2_fraction,
                    metavar="SHARE", help="share of training episodes with an S2-like payload "
                                          "(1.0 x 0.08 x 0.2 m, jittered)")
@@ -197,7 +201,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         env=EnvConfig(num_envs=args.num_envs, num_workers=args.workers, seed=args.seed,
                       layout=args.layout, reward=args.reward, **precise_settings(args),
                       bump_fraction=args.bumps, s2_fraction=args.s2_fraction,
-                      edge_height_fraction=args.edge_heights,
+                      edge_height_fraction=args.edge_heights, path_draw=args.path_draw,
                       obs_noise=args.obs_noise,
                       action_noise=args.action_noise, backend=args.backend,
                       follower_action=args.follower_action, yaw_rate=args.yaw_rate,
@@ -232,9 +236,11 @@ def _check_training_set(p: argparse.ArgumentParser, args: argparse.Namespace) ->
     if chosen and args.paths != "routes":
         p.error(f"{chosen[0]}: sets the generated routes (--paths routes)")
     paths = 2 + args.routes + sum(extra.values())  # and the paper's path, mirrored
-    if chosen and paths > args.num_envs:  # (the usual set keeps small test runs possible)
+    # (the usual set keeps small test runs possible)
+    if chosen and paths > args.num_envs and args.path_draw == "world":
         p.error(f"{chosen[0]}: {paths} training paths for {args.num_envs} worlds (world i "
-                f"follows path i mod {paths}, so some would never be driven); raise --num-envs")
+                f"follows path i mod {paths}, so some would never be driven); raise "
+                "--num-envs or give --path-draw episode")
     for flag in ("bumps", "s2_fraction", "edge_heights"):
         if not 0.0 <= getattr(args, flag) <= 1.0:  # also refuses nan
             p.error(f"--{flag.replace('_', '-')}: must be a share in 0..1")
