@@ -755,7 +755,7 @@ def test_validate_choose_ranks_by_completion_then_swept_turns_then_score(monkeyp
         "d.pt": (23, 0.50, 0)}
     calls = []
 
-    def fake(policy, count=6, workers=2, test=False, kinds=False, bumps=False, turns=False,
+    def fake(policy, count=3, workers=2, test=False, kinds=False, bumps=False, turns=False,
              routes_seed=0):
         calls.append((policy, turns, test))
         completed, score, over = sets[policy]

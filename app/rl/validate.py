@@ -41,6 +41,7 @@ CASES = [(payload, height) for payload in ("S1", "S2") for height in ("max", "mi
 # m of straight before the turn: the test sweep's, and validation's (others, fewer)
 TURN_LEADS = tuple(round(1.5 + 0.1 * i, 1) for i in range(11))
 VALIDATION_TURN_LEADS = (1.55, 1.75, 1.95, 2.15, 2.35)
+VALIDATION_ROUTES = 3  # generated routes of a set (with its three U-turns: 24 episodes)
 U_TURN_BAR = 0.08  # m: the paper layout's bar on a U-turn's CTE maximum (the issue's)
 
 
@@ -50,7 +51,7 @@ def u_turn(radius: float = 0.8, spacing: float = 0.005, left: bool = True, lead:
     return P._arc_line([(lead, 0.0), (math.pi * radius, k), (1.5, 0.0)], spacing)
 
 
-def validation_paths(count: int = 6, test: bool = False, seed: int = 0
+def validation_paths(count: int = VALIDATION_ROUTES, test: bool = False, seed: int = 0
                      ) -> list[tuple[str, np.ndarray]]:
     """Held-out routes and 180-degree turns at 0.8 m: left (dense and sparse) and right (a
     left turn is the paper node's hard case: its follower formula nears its singularity).
@@ -158,7 +159,7 @@ def why_not_completed(r: dict) -> str | None:
     return "; ".join(text for key, text in reasons if r.get(key)) or "not finished"
 
 
-def validate(policy: str, count: int = 6, workers: int = 2, test: bool = False,
+def validate(policy: str, count: int = VALIDATION_ROUTES, workers: int = 2, test: bool = False,
              kinds: bool = False, bumps: bool = False, turns: bool = False,
              routes_seed: int = 0) -> dict:
     """The summary of ``policy`` (a .pt file, or ``baseline``) on the validation set (the
@@ -271,7 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.validate", description=__doc__)
     p.add_argument("targets", nargs="+",
                    help="policy files (.pt), training run folders, or baseline")
-    p.add_argument("--count", type=int, default=6, help="generated validation paths")
+    p.add_argument("--count", type=int, default=VALIDATION_ROUTES,
+                   help="generated routes (with the set's U-turns; every export of the "
+                        "paper and preview policies was chosen on 3)")
     p.add_argument("--every", type=int, default=1, help="validate every k-th export")
     p.add_argument("--last", type=int, default=0, help="only the last N exports of a run")
     p.add_argument("--out", help="JSON lines file to append the summaries to")
