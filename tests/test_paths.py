@@ -683,7 +683,8 @@ def test_the_bump_set_puts_bumps_where_it_says():
     proc = subprocess.run([sys.executable, "-m", "app.rl.validate", "baseline", "--test",
                            "--bumps"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
-        "--test, --kinds, --bumps, --turns and --starts are different sets: give one "
+        "--test, --kinds, --bumps, --turns, --starts and --choose are different sets: give "
+        "one "
         "(--turns --test: the test set's turns)")
     r = _run(("baseline", "bumped", paths.straight(3.0, 0.005), "S1", "max",
               [(1.2, 0.02, 0.2)]))
