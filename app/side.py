@@ -88,7 +88,8 @@ two of four blend seeds trained without it do, policies/TRAINING_LOG.md), so ``g
 stays the default. Exported with probation (``python -m app.rl.policy_export
 --side-start``), the four blend policies trained with ``guess`` are back from 27-32 of the
 32 (with ``guess``: 16-26), the same network and the same results on every route that
-starts on the path; the shipped paper policy is one of them (blend seed 2).
+starts on the path. The shipped paper policy (the blend recipe on a four-times training
+set, seed 4) is exported so too: back from 31 of the 32 by 4.8 s, one ended (robot distance).
 
 Every function works on numpy arrays and on torch tensors (the exported network), so
 training, evaluation and the ONNX compute the same numbers.
