@@ -341,8 +341,9 @@ def test_the_blend_motion_is_midpoint_in_line_heading_in_tight_turns_and_mirrors
 def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     """``train --side-motion midpoint --side-start probation``: the card says so, the
     exported network predicts and carries its memory with them, exporting the checkpoint
-    again keeps them, shipping it with another side start names both on the card, and
-    resuming it as ``heading`` is refused in one line."""
+    again keeps them, shipping it with another side start names both on the card (and its
+    turn sweep and held-out routes from validate's files, refused in one line if they lack
+    it), and resuming it as ``heading`` is refused in one line."""
     import json
     import subprocess
     import sys
@@ -373,12 +374,36 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     assert "side_start_trained" not in card
     # Shipped with another side start: the same network, the card names both starts, and
     # the ONNX carries the memory of the start it was shipped with.
+    # The card's held-out figures come from app.rl.validate's files (recorded rows of a
+    # turn sweep, summarised as this policy's).
+    from app.rl.validate import summarise
+
+    recorded = ROOT / "policies" / "training_runs" / "paper_var4_s4_test_turns.jsonl"
+    rows = json.loads(recorded.read_text().splitlines()[0])["results"][:6]
+    sweep = summarise(str(tmp_path / "r" / "policy.pt"), "test_turns", rows)
+    (tmp_path / "turns.jsonl").write_text(json.dumps(sweep) + "\n")
     ship = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
                            "--export", "final", "--out", str(tmp_path / "s"), "--skip-table",
-                           "--side-start", "guess"],
+                           "--side-start", "guess", "--turns", str(tmp_path / "turns.jsonl"),
+                           "--held-out", str(tmp_path / "turns.jsonl")],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert ship.returncode == 0, ship.stderr[-2000:]
-    lay = json.loads((tmp_path / "s" / "policy.json").read_text())["layout"]
+    shipped_card = json.loads((tmp_path / "s" / "policy.json").read_text())
+    for field in ("turn_sweep", "held_out_routes"):
+        assert shipped_card[field]["u_turns"] == sweep["u_turns"] == 6
+        assert shipped_card[field]["cte_max_u_turn"] == sweep["cte_max_u_turn"]
+        assert len(shipped_card[field]["per_episode"]) == 6
+    # A figures file without this policy's summary: one line, exit 2, nothing shipped.
+    for flag, text in (("--test", recorded.read_text()), ("--turns", "not json\n")):
+        (tmp_path / "other.jsonl").write_text(text)
+        bad = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
+                              "--export", "final", "--out", str(tmp_path / "n"),
+                              "--skip-table", flag, str(tmp_path / "other.jsonl")],
+                             cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert bad.returncode == 2 and flag in bad.stderr, bad.stderr[-2000:]
+        assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+        assert not (tmp_path / "n").exists()
+    lay = shipped_card["layout"]
     assert (lay["side_start"], lay["side_start_trained"]) == ("guess", "probation")
     sess = ort.InferenceSession(str(tmp_path / "s" / "policy.onnx"))
     shipped = np.concatenate([sess.run(None, {"obs": row[None].astype(np.float32)})[0]

@@ -223,6 +223,29 @@ def ship_policy_files(export: Path, checkpoint: Path, out: Path, side_start: str
     return lay
 
 
+#: ship's flags naming a file of app.rl.validate summaries, and the card field each fills
+CARD_SETS = {"test": "test", "turns": "turn_sweep", "held_out": "held_out_routes"}
+
+
+def card_sets(args: argparse.Namespace, export: str) -> dict:
+    """The card's held-out figures, read before anything is shipped: a file that is missing,
+    not JSON lines or without ``export``'s summary is a ValueError naming it."""
+    sets = {}
+    for flag, field in CARD_SETS.items():
+        if getattr(args, flag):
+            file = Path(getattr(args, flag))
+            try:
+                found = read_validation(file, export)
+            except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+                raise ValueError(f"--{flag.replace('_', '-')} {file}: not app.rl.validate "
+                                 f"output ({exc})") from None
+            if found is None:
+                raise ValueError(f"--{flag.replace('_', '-')} {file} has no summary of "
+                                 f"{export}")
+            sets[field] = found
+    return sets
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.rl.ship", description=__doc__)
     p.add_argument("run", help="training run folder (runs/...)")
@@ -233,6 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--validation", help="JSON lines from app.rl.validate (for the card)")
     p.add_argument("--test", help="JSON lines from app.rl.validate --test: the figures of a "
                                   "set never selected on (for the card)")
+    p.add_argument("--turns", help="JSON lines from app.rl.validate --turns --test: the "
+                                   "turn sweep never selected on (the card's turn_sweep)")
+    p.add_argument("--held-out", help="JSON lines from app.rl.validate --test --routes-seed "
+                                      "K: other held-out routes (the card's held_out_routes)")
     p.add_argument("--selection", default="", help="how the checkpoint was chosen")
     p.add_argument("--command", default="", help="the training command (for the card)")
     p.add_argument("--previous", help="the run this one resumed (its curve comes first)")
@@ -246,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     run, out = Path(args.run), Path(args.out)
     export, iteration, checkpoint = chosen_export(run, args.export)
     try:
+        sets = card_sets(args, export.name)
         lay = ship_policy_files(export, checkpoint, out, args.side_start)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -269,8 +297,7 @@ def main(argv: list[str] | None = None) -> int:
                     "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
         results = json.loads((out / "table_policy.json").read_text())["results"]
     card = build_card(lay, config, rows, iteration, args, validation, results)
-    if args.test:
-        card["test"] = read_validation(Path(args.test), export.name)
+    card.update(sets)
     if args.seeds:
         card["seeds"] = args.seeds
     (out / "policy.json").write_text(json.dumps(card, indent=1))
