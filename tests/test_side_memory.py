@@ -393,6 +393,7 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
         assert shipped_card[field]["u_turns"] == sweep["u_turns"] == 6
         assert shipped_card[field]["cte_max_u_turn"] == sweep["cte_max_u_turn"]
         assert len(shipped_card[field]["per_episode"]) == 6
+        assert shipped_card[field]["source"] == str(tmp_path / "turns.jsonl")
     # A figures file without this policy's summary: one line, exit 2, nothing shipped.
     for flag, text in (("--test", recorded.read_text()), ("--turns", "not json\n")):
         (tmp_path / "other.jsonl").write_text(text)

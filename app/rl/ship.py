@@ -228,8 +228,9 @@ CARD_SETS = {"test": "test", "turns": "turn_sweep", "held_out": "held_out_routes
 
 
 def card_sets(args: argparse.Namespace, export: str) -> dict:
-    """The card's held-out figures, read before anything is shipped: a file that is missing,
-    not JSON lines or without ``export``'s summary is a ValueError naming it."""
+    """The card's held-out figures, read before anything is shipped, each with the file it
+    came from (which names the set, say the routes of a ``--routes-seed``): a file that is
+    missing, not JSON lines or without ``export``'s summary is a ValueError naming it."""
     sets = {}
     for flag, field in CARD_SETS.items():
         if getattr(args, flag):
@@ -242,7 +243,7 @@ def card_sets(args: argparse.Namespace, export: str) -> dict:
             if found is None:
                 raise ValueError(f"--{flag.replace('_', '-')} {file} has no summary of "
                                  f"{export}")
-            sets[field] = found
+            sets[field] = {**found, "source": str(file)}
     return sets
 
 
