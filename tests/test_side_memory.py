@@ -373,9 +373,9 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
     assert (card["side_motion"], card["side_start"]) == ("midpoint", "probation")
     assert "side_start_trained" not in card
     # Shipped with another side start: the same network, the card names both starts, and
-    # the ONNX carries the memory of the start it was shipped with.
-    # The card's held-out figures come from app.rl.validate's files (recorded rows of a
-    # turn sweep, summarised as this policy's).
+    # the ONNX carries the memory of the start it was shipped with. The card's held-out
+    # figures come from app.rl.validate's files (recorded rows of a turn sweep, summarised
+    # as this policy's).
     from app.rl.validate import summarise
 
     recorded = ROOT / "policies" / "training_runs" / "paper_var4_s4_test_turns.jsonl"
@@ -395,7 +395,8 @@ def test_train_side_motion_reaches_the_card_the_export_and_resume(tmp_path):
         assert len(shipped_card[field]["per_episode"]) == 6
         assert shipped_card[field]["source"] == str(tmp_path / "turns.jsonl")
     # A figures file without this policy's summary: one line, exit 2, nothing shipped.
-    for flag, text in (("--test", recorded.read_text()), ("--turns", "not json\n")):
+    for flag, text in (("--test", recorded.read_text()), ("--turns", "not json\n"),
+                       ("--validation", recorded.read_text())):
         (tmp_path / "other.jsonl").write_text(text)
         bad = subprocess.run([sys.executable, "-m", "app.rl.ship", str(tmp_path / "r"),
                               "--export", "final", "--out", str(tmp_path / "n"),

@@ -224,7 +224,8 @@ def ship_policy_files(export: Path, checkpoint: Path, out: Path, side_start: str
 
 
 #: ship's flags naming a file of app.rl.validate summaries, and the card field each fills
-CARD_SETS = {"test": "test", "turns": "turn_sweep", "held_out": "held_out_routes"}
+CARD_SETS = {"validation": "validation", "test": "test", "turns": "turn_sweep",
+             "held_out": "held_out_routes"}
 
 
 def card_sets(args: argparse.Namespace, export: str) -> dict:
@@ -233,17 +234,16 @@ def card_sets(args: argparse.Namespace, export: str) -> dict:
     missing, not JSON lines or without ``export``'s summary is a ValueError naming it."""
     sets = {}
     for flag, field in CARD_SETS.items():
-        if getattr(args, flag):
-            file = Path(getattr(args, flag))
-            try:
-                found = read_validation(file, export)
-            except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-                raise ValueError(f"--{flag.replace('_', '-')} {file}: not app.rl.validate "
-                                 f"output ({exc})") from None
-            if found is None:
-                raise ValueError(f"--{flag.replace('_', '-')} {file} has no summary of "
-                                 f"{export}")
-            sets[field] = {**found, "source": str(file)}
+        if not getattr(args, flag):
+            continue
+        file, option = Path(getattr(args, flag)), "--" + flag.replace("_", "-")
+        try:
+            found = read_validation(file, export)
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"{option} {file}: not app.rl.validate output ({exc})") from None
+        if found is None:
+            raise ValueError(f"{option} {file} has no summary of {export}")
+        sets[field] = {**found, "source": str(file)}
     return sets
 
 
@@ -288,8 +288,6 @@ def main(argv: list[str] | None = None) -> int:
     plot_curve({run.name: rows}, out / "training_curve.png", (run.name, iteration))
     (out / "training_curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     config = json.loads((run / "config.json").read_text())
-    validation = read_validation(Path(args.validation), export.name) if args.validation \
-        else None
     results = []
     if not args.skip_table:
         from app.evaluate import table_main
@@ -297,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         table_main(["--controller", "policy", "--policy", str(out / "policy.pt"),
                     "--out", str(out / "table_policy.json"), "--no-progress", "--force"])
         results = json.loads((out / "table_policy.json").read_text())["results"]
-    card = build_card(lay, config, rows, iteration, args, validation, results)
+    card = build_card(lay, config, rows, iteration, args, sets.get("validation"), results)
     card.update(sets)
     if args.seeds:
         card["seeds"] = args.seeds
