@@ -366,6 +366,9 @@ def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_di
             torch.set_num_threads(1)
             if frozen:
                 alg.learning_rate = config.ppo.learning_rate  # the KL schedule ran idle
+            # Finished once updated: a signal while it is logged or saved keeps it (its
+            # curve line may already be written, and final.pt must then hold it too).
+            last_it = it
             log.add({"iteration": it, "env_steps": (it + 1) * steps_per_it,
                      "wall_s": time.time() - start, "collect_s": t1 - t0,
                      "learn_s": time.time() - t1, "learning_rate": float(alg.learning_rate),
@@ -377,7 +380,6 @@ def _iterate(alg: PPO, venv: RslVecEnv, config: TrainConfig, log: RunLog, log_di
                 export(alg, log_dir / f"export_{it}", config.env.layout,
                        config.env.follower_action, config.env.yaw_rate,
                        config.env.side_motion, config.env.side_start)
-            last_it = it
             if config.max_minutes and time.time() - start > 60 * config.max_minutes:
                 return last_it, "max_minutes", progress
     except KeyboardInterrupt as exc:
